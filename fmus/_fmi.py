@@ -1,0 +1,252 @@
+"""The thin FMI layer shared by the three FMUs (pythonfmu based).
+
+Each FMU declares its interface once, as data (``Var`` rows for inputs and outputs,
+:class:`fmus.rig.Param` rows for parameters), and wraps a plain model class that
+knows nothing about FMI.  This module registers the rows in a loop, adds what
+pythonfmu leaves out of the modelDescription (units and UnitDefinitions, the
+InitialUnknowns, output dependencies) and gives fast ``get_real``/``set_real``
+paths, checked inputs, parameter validation with a logged error, and FMU state
+that holds all internal state of the model.
+
+Model classes follow one protocol::
+
+    model = Model(params: dict)        # raises ValueError naming a bad parameter
+    model.y                            # list of outputs, updated in place
+    model.step(t, h, u)                # advance from t to t + h, inputs u held
+    model.get_state() / set_state(s)   # every internal state, as plain data
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+# name -> SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) for UnitDefinitions
+UNITS = {
+    "m": dict(m=1),
+    "m/s": dict(m=1, s=-1),
+    "m/s2": dict(m=1, s=-2),
+    "kg": dict(kg=1),
+    "kg.m": dict(kg=1, m=1),
+    "kg.m2": dict(kg=1, m=2),
+    "s": dict(s=1),
+    "Hz": dict(s=-1),
+    "rad": dict(rad=1),
+    "rad/s": dict(rad=1, s=-1),
+    "A": dict(A=1),
+    "V": dict(kg=1, m=2, s=-3, A=-1),
+    "Ohm": dict(kg=1, m=2, s=-3, A=-2),
+    "H": dict(kg=1, m=2, s=-2, A=-2),
+    "N": dict(kg=1, m=1, s=-2),
+    "N/m": dict(kg=1, s=-2),
+    "N.s/m": dict(kg=1, s=-1),
+    "N.m2/A2": dict(kg=1, m=3, s=-2, A=-2),
+    "1": dict(),
+    # converter counts of the FDC board (12 bit, +-2048); no SI base unit
+    "DSP": None,
+}
+
+
+@dataclass(frozen=True)
+class Var:
+    """One input or output of an FMU interface."""
+
+    name: str
+    unit: str
+    description: str
+    start: float = 0.0
+    kind: str = "Real"
+    depends_on: tuple = ()  # inputs an output depends on directly (direct feedthrough)
+
+
+class ParameterError(ValueError):
+    """A parameter value the model cannot run with; the message names it."""
+
+
+def check(cond: bool, name: str, expected: str, value) -> None:
+    """Raise :class:`ParameterError` naming ``name`` unless ``cond`` holds."""
+    if not cond:
+        raise ParameterError(f"parameter '{name}' must be {expected}, got {value!r}")
+
+
+def check_finite(params: dict, names) -> None:
+    for n in names:
+        v = params[n]
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ParameterError(f"parameter '{n}' must be a finite number, got {v!r}")
+
+
+class AmbSlave(Fmi2Slave):
+    """Base of the three slaves.  Subclasses set the class attributes below."""
+
+    MODEL = None  # the plain model class
+    INPUTS: tuple = ()
+    OUTPUTS: tuple = ()
+    parameter_set = "A"  # the builder may bake another set of rig parameters in
+
+    @classmethod
+    def parameters(cls):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.author = "amb-cosim"
+        self.license = "MIT"
+        self.params = self.parameters()
+        self.par = {p.name: p.value for p in self.params}
+        self.u = [float(v.start) for v in self.INPUTS]
+        self._initialized = False
+        self._real_get = {}
+        self._real_set = {}
+        self._rows = {}
+        for p in self.params:
+            self._add(p.name, p.kind, Fmi2Causality.parameter, p.unit,
+                      f"{p.description} [{p.origin}]", getter=self._par_getter(p.name),
+                      setter=self._par_setter(p.name), variability=Fmi2Variability.fixed)
+        for i, v in enumerate(self.INPUTS):
+            self._add(v.name, v.kind, Fmi2Causality.input, v.unit, v.description,
+                      getter=self._in_getter(i), setter=self._in_setter(i, v.name),
+                      variability=Fmi2Variability.continuous if v.kind == "Real" else Fmi2Variability.discrete)
+        for i, v in enumerate(self.OUTPUTS):
+            self._add(v.name, v.kind, Fmi2Causality.output, v.unit, v.description,
+                      getter=self.output_getter(i, v),
+                      variability=Fmi2Variability.continuous if v.kind == "Real" else Fmi2Variability.discrete)
+        # a model from the default parameters so that outputs have values before initialisation
+        self.model = self.MODEL(dict(self.par))
+        self.y = self.model.y
+
+    # ---- registration ---------------------------------------------------------------------
+    def _add(self, name, kind, causality, unit, description, getter, setter=None, variability=None):
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}[kind]
+        if variability is not None and kind == "String" and variability == Fmi2Variability.continuous:
+            variability = Fmi2Variability.discrete
+        var = cls(name, causality=causality, description=description, variability=variability,
+                  getter=getter, setter=setter)
+        self.register_variable(var)
+        self._rows[name] = (unit, kind, causality)
+        if kind == "Real":
+            self._real_get[var.value_reference] = getter
+            if setter is not None:
+                self._real_set[var.value_reference] = setter
+
+    def _par_getter(self, name):
+        par = self.par
+        return lambda: par[name]
+
+    def _par_setter(self, name):
+        def setter(value):
+            if self._initialized:
+                raise ParameterError(f"parameter '{name}' is fixed: it can be set only before initialisation")
+            self.par[name] = value
+        return setter
+
+    def _in_getter(self, i):
+        u = self.u
+        return lambda: u[i]
+
+    def _in_setter(self, i, name):
+        u = self.u
+
+        def setter(value):
+            if value != value or value in (math.inf, -math.inf):
+                msg = f"input '{name}' must be a finite number, got {value!r}"
+                self.log(msg, Fmi2Status.error)
+                raise ValueError(msg)
+            u[i] = value
+        return setter
+
+    def output_getter(self, i, var):
+        """Getter of output ``i``; subclasses override it for direct-feedthrough outputs."""
+        return lambda: self.y[i]
+
+    # ---- fast value access ----------------------------------------------------------------
+    def get_real(self, vrs):
+        g = self._real_get
+        try:
+            return [g[vr]() for vr in vrs]
+        except KeyError as e:
+            raise TypeError(f"no Real variable with valueReference={e.args[0]}") from None
+
+    def set_real(self, vrs, values):
+        s = self._real_set
+        for vr, value in zip(vrs, values):
+            try:
+                setter = s[vr]
+            except KeyError:
+                raise TypeError(f"no settable Real variable with valueReference={vr}") from None
+            setter(value)
+
+    # ---- life cycle -----------------------------------------------------------------------
+    def exit_initialization_mode(self):
+        try:
+            self.build_model()
+        except ValueError as e:
+            self.log(f"{self.instance_name}: {e}", Fmi2Status.error)
+            raise
+        self._initialized = True
+
+    def build_model(self):
+        """(Re)build the model from the current parameters; raises ParameterError."""
+        self.model = self.MODEL(dict(self.par))
+        self.y = self.model.y
+
+    def do_step(self, current_time, step_size):
+        try:
+            self.model.step(current_time, step_size, self.u)
+        except ValueError as e:
+            self.log(f"{self.instance_name}: {e}", Fmi2Status.error)
+            raise
+        return True
+
+    # ---- FMU state: parameters, inputs and every internal state of the model ----------------
+    def _get_fmu_state(self):
+        return {"par": dict(self.par), "u": list(self.u), "initialized": self._initialized,
+                "model": copy.deepcopy(self.model.get_state())}
+
+    def _set_fmu_state(self, state):
+        self.par.update(state["par"])
+        self.u[:] = state["u"]
+        self.build_model()
+        self.model.set_state(copy.deepcopy(state["model"]))
+        self._initialized = state["initialized"]
+
+    # ---- modelDescription: what pythonfmu leaves out ------------------------------------------
+    def to_xml(self, model_options=None):
+        root = super().to_xml(model_options or {})
+        used = set()
+        variables = root.find("ModelVariables")
+        index = {}
+        for k, sv in enumerate(variables, start=1):
+            name = sv.get("name")
+            index[name] = k
+            unit, kind, causality = self._rows[name]
+            if kind == "Real" and unit:
+                sv.find("Real").set("unit", unit)
+                used.add(unit)
+            if causality == Fmi2Causality.output:
+                sv.set("initial", "calculated")
+        unitdefs = Element("UnitDefinitions")
+        for u in sorted(used):
+            unit = SubElement(unitdefs, "Unit", name=u)
+            exps = UNITS[u]
+            if exps is not None:
+                SubElement(unit, "BaseUnit", {k: str(v) for k, v in exps.items()})
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, unitdefs)
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = SubElement(structure, "Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for v in self.OUTPUTS:
+            deps = " ".join(str(index[d]) for d in v.depends_on)
+            attrib = {"index": str(index[v.name]), "dependencies": deps}
+            if deps:
+                attrib["dependenciesKind"] = " ".join("dependent" for _ in v.depends_on)
+            SubElement(outputs, "Unknown", attrib)
+            SubElement(initial, "Unknown", {"index": str(index[v.name])})
+        return root

@@ -1,0 +1,150 @@
+"""Build the three FMUs from the sources of this package.
+
+Each FMU carries a private copy of the ``fmus`` package under a name of its own
+(``amb_rotor_lib``, ``amb_amplifier_lib``, ``amb_controller_lib``) and an entry
+script of its own (``amb_rotor_fmu.py`` ...), so that two of these FMUs loaded into
+one Python interpreter never share a module by name.  The FMUs need only a Python
+with numpy on the host, not this project.
+
+A build stamp (``resources/amb_build.json``) records a hash of the sources and the
+parameter set, so that :func:`ensure_built` rebuilds only what is missing or stale.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+# FMU name -> (model identifier, slave class inside the subpackage)
+FMUS = {
+    "rotor": ("Rotor", "RotorSlave"),
+    "amplifier": ("Amplifier", "AmplifierSlave"),
+    "controller": ("Controller", "ControllerSlave"),
+}
+SHARED = ("__init__.py", "rig.py", "_fmi.py")
+STAMP = "resources/amb_build.json"
+
+_SCRIPT = '''"""Entry point of the {ident} FMU (written by `amb build`).
+
+The pythonfmu loader instantiates the class below; its implementation lives in the
+package {lib} shipped beside this file (a private copy of the project's `fmus` package).
+"""
+from {lib}.{name}.fmu import {slave} as Fmi2Slave  # the implementation, under the name the loader expects
+
+
+class {ident}(Fmi2Slave):
+    parameter_set = "{pset}"
+'''
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built; the message says which and why."""
+
+
+def _sources(name: str) -> list[Path]:
+    files = [HERE / f for f in SHARED]
+    files += sorted((HERE / name).glob("*.py"))
+    return files
+
+
+def source_hash(name: str, parameter_set: str = "A") -> str:
+    h = hashlib.sha256(parameter_set.encode())
+    import pythonfmu
+
+    h.update(pythonfmu.__version__.encode())
+    for f in _sources(name):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build_fmu(name: str, out_dir: str | os.PathLike, parameter_set: str = "A") -> Path:
+    """Build FMU ``name`` ("rotor", "amplifier" or "controller") into ``out_dir``; return its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    from . import rig
+
+    if name not in FMUS:
+        raise BuildError(f"unknown FMU {name!r}; expected one of {sorted(FMUS)}")
+    rig._check_set(parameter_set)
+    ident, slave = FMUS[name]
+    lib, script = f"amb_{name}_lib", f"amb_{name}_fmu"
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = out_dir / f"{ident}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"amb_build_{name}_") as tmp:
+        stage = Path(tmp)
+        pkg = stage / lib
+        (pkg / name).mkdir(parents=True)
+        for f in SHARED:
+            shutil.copy2(HERE / f, pkg / f)
+        for f in (HERE / name).glob("*.py"):
+            shutil.copy2(f, pkg / name / f.name)
+        (stage / f"{script}.py").write_text(
+            _SCRIPT.format(ident=ident, lib=lib, name=name, slave=slave, pset=parameter_set))
+        _forget(lib, script)
+        sys.path.insert(0, str(stage))
+        try:
+            built = FmuBuilder.build_FMU(stage / f"{script}.py", dest=stage / "out", project_files=[pkg],
+                                         canGetAndSetFMUstate=True)
+        except Exception as e:  # the builder's own errors are plain exceptions
+            raise BuildError(f"building the {ident} FMU failed: {e}") from e
+        finally:
+            sys.path.remove(str(stage))
+            _forget(lib, script)
+        stamp = {"fmu": name, "model_identifier": ident, "parameter_set": parameter_set,
+                 "source_hash": source_hash(name, parameter_set)}
+        with zipfile.ZipFile(built, "a") as z:
+            z.writestr(STAMP, json.dumps(stamp, indent=1))
+        # atomic replace: a reader never sees a half-written FMU
+        fd, part = tempfile.mkstemp(prefix=f".{ident}.", suffix=".fmu.part", dir=out_dir)
+        os.close(fd)
+        shutil.copyfile(built, part)
+        os.replace(part, target)
+    return target
+
+
+def _forget(*prefixes: str) -> None:
+    for k in [k for k in sys.modules if k.split(".")[0] in prefixes]:
+        del sys.modules[k]
+
+
+def build_all(out_dir: str | os.PathLike, parameter_set: str = "A", names=tuple(FMUS)) -> dict:
+    """Build the FMUs ``names`` into ``out_dir``; return name -> path."""
+    return {n: build_fmu(n, out_dir, parameter_set) for n in names}
+
+
+def is_current(path: Path, name: str, parameter_set: str = "A") -> bool:
+    """True when the FMU at ``path`` was built from the present sources and parameter set."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            stamp = json.loads(z.read(STAMP))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return False
+    return stamp.get("source_hash") == source_hash(name, parameter_set)
+
+
+def ensure_built(out_dir: str | os.PathLike, parameter_set: str = "A", names=tuple(FMUS)) -> dict:
+    """Build the FMUs in ``out_dir`` that are missing or stale; return name -> path."""
+    out_dir = Path(out_dir)
+    paths = {}
+    for n in names:
+        p = out_dir / f"{FMUS[n][0]}.fmu"
+        paths[n] = p if is_current(p, n, parameter_set) else build_fmu(n, out_dir, parameter_set)
+    return paths
+
+
+def default_fmu_dir() -> Path:
+    """Where `amb` keeps the FMUs it builds: $AMB_FMU_DIR, else the user's cache folder."""
+    env = os.environ.get("AMB_FMU_DIR")
+    if env:
+        return Path(env)
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "amb-cosim" / "fmus"
