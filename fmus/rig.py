@@ -105,12 +105,20 @@ def _rotor(set_name: str) -> list[Param]:
         Param("unbalance_phase", 0.0, "rad", "ASSUMED", "angle of the unbalance at t = 0, from the x axis"),
         Param("initial_x", 0.0, "m", "ASSUMED", "initial x of the centre of gravity"),
         Param("start_on_retainer", True, "", "READ 1.2 (practice): an AMB rests on its retainer bearings before lift-off",
-              "start at rest on the retainer bearings (overrides initial_y and the tilts)", kind="Boolean"),
+              "start at rest on the retainer bearings (overrides initial_x, initial_y, the tilts and all initial rates)", kind="Boolean"),
         Param("initial_y", 0.0, "m", "ASSUMED", "initial y of the centre of gravity (with start_on_retainer false)"),
         Param("initial_z", 0.0, "m", "ASSUMED", "initial axial position"),
         Param("initial_tilt_x", 0.0, "rad", "ASSUMED", "initial tilt beta (rotation about y: x_k = x + beta z_k)"),
         Param("initial_tilt_y", 0.0, "rad", "ASSUMED",
               "initial tilt phi = -alpha (rotation about -x: y_k = y + phi z_k, thesis App. B)"),
+        Param("initial_vx", 0.0, "m/s", "ASSUMED", "initial x velocity of the centre of gravity"),
+        Param("initial_vy", 0.0, "m/s", "ASSUMED", "initial y velocity of the centre of gravity"),
+        Param("initial_vz", 0.0, "m/s", "ASSUMED", "initial axial velocity"),
+        Param("initial_tilt_rate_x", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt beta"),
+        Param("initial_tilt_rate_y", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt phi = -alpha"),
+        Param("friction_velocity", 1e-3, "m/s", "ASSUMED: regularisation of Coulomb friction, small against "
+              "the journal surface speed (0.01 m * 3142 rad/s = 31 m/s)",
+              "sliding speed at which the retainer friction reaches tanh(1) = 76 % of mu N"),
         Param("substeps", 2, "1", "ASSUMED: two RK4 substeps per 1e-4 s step (accuracy shown by test)",
               "RK4 substeps per communication step", kind="Integer"),
     ]
@@ -138,11 +146,43 @@ def _amplifier() -> list[Param]:
     ]
 
 
+PID_ORIGIN = "ASSUMED: tuned on the white-box model, see fmus/controller/design_pid.py"
+
+# gains of the built-in decentralised PID (DSP units in and out), per axis group
+PID_GAINS = {
+    "radial": dict(kp=1.0, ki=100.0, kd=1e-3, fd=2000.0),
+    "axial": dict(kp=1.0, ki=100.0, kd=1e-3, fd=2000.0),
+}
+
+
 def _controller() -> list[Param]:
+    pid = []
+    for grp, g in PID_GAINS.items():
+        which = "the four radial axes" if grp == "radial" else "the axial axis z"
+        pid += [
+            Param(f"kp_{grp}", g["kp"], "1", PID_ORIGIN, f"PID proportional gain of {which} [DSP/DSP]"),
+            Param(f"ki_{grp}", g["ki"], "1/s", PID_ORIGIN, f"PID integral gain of {which} [DSP/(DSP s)]"),
+            Param(f"kd_{grp}", g["kd"], "s", PID_ORIGIN, f"PID derivative gain of {which} [DSP s/DSP]"),
+            Param(f"fd_{grp}", g["fd"], "Hz", PID_ORIGIN,
+                  f"roll-off (first-order low pass) frequency of the PID derivative of {which}"),
+        ]
     return [
         Param("Ts", 1e-4, "s", "DERIVED: 10 kHz puts the identified pole at +587 rad/s (rig notes)",
               "controller sample time"),
-    ]
+        Param("delay_samples", 1, "1",
+              "READ 1.2/5.1 (DSP): the D/A is written one sample after the A/D conversion (computation time)",
+              "samples between taking the A/D inputs and showing the D/A outputs (0: right after the step)",
+              kind="Integer"),
+        Param("controller_file", "", "",
+              "ASSUMED: analogue of downloading controller matrices to the DSP (thesis 1.2)",
+              "discrete state-space controller file (.npz or .json, docs/controller_file_format.md); "
+              "empty: the built-in PID; relative paths resolve against the working directory",
+              kind="String"),
+        Param("allow_unstable_controller", False, "", "ASSUMED: refuse by default (safety)",
+              "accept a controller file whose A matrix has spectral radius > 1", kind="Boolean"),
+        Param("integrator_limit", 2048.0, "DSP", "ASSUMED: the D/A range (anti-windup)",
+              "bound of the PID integrator output (anti-windup clamp)"),
+    ] + pid
 
 
 def rotor_parameters(set_name: str = DEFAULT_SET) -> list[Param]:

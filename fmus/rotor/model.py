@@ -1,0 +1,386 @@
+"""Plain model of the rigid miniVS rotor in five magnetic bearing axes (no FMI in here).
+
+Kinematics (thesis 3.1-3.3, App. B)
+    Rigid rotor, small angles.  The centre of gravity is at z = 0, the bearing planes at
+    ``z_bearing_A`` > 0 and ``z_bearing_B`` < 0, the sensor planes outboard of them
+    (non-collocated).  Generalised coordinates ``q = [beta, x, phi, y]`` with
+    ``phi = -alpha`` (the thesis' ``q = [beta, dx, -alpha, dy]``); the displacement of plane
+    k is ``x_k = x + beta z_k``, ``y_k = y + phi z_k``.  The axial motion z is decoupled
+    (3.1) and the spin angle ``theta`` is a state with ``theta' = Omega`` (the speed input).
+
+Equations of motion (``M q'' + G q' = F``, thesis 3.3)::
+
+    m x''                  = sum_k fx_k + fx_unbalance
+    m y''                  = sum_k fy_k + fy_unbalance - m g
+    Jx beta'' + Jz Omega phi'  = sum_k z_k fx_k
+    Jx phi''  - Jz Omega beta' = sum_k z_k fy_k
+    m z''                  = fz
+
+    where ``fx_k`` sums, at bearing plane k, the magnetic force, the external force input
+    and the retainer contact force.  The Omega' terms (speed changes) are neglected: the
+    speed is an input held over a step, its derivative is not known.
+
+Magnet pairs (thesis 2.2, App. A)
+    ``F = K [(i_p / (x0 - g))^2 - (i_n / (x0 + g))^2]`` with g the displacement of the
+    bearing plane from the pose (never the linearisation).  The "p" magnet sits on the
+    positive side and pulls toward +axis.  The gap is never taken smaller than
+    ``GAP_MIN * x0`` (only a guard against a division by zero: the retainer clearance is
+    smaller than x0, so the rotor does not come near it in practice).
+
+Unbalance
+    A static unbalance U [kg m] gives ``U Omega^2 (cos theta, sin theta)`` at the centre of
+    gravity, ``theta = unbalance_phase + integral of Omega``.
+
+Retainer (touchdown) bearings, at the two bearing planes and axially
+    Radial clearance c; contact when ``r_k = sqrt(x_k^2 + y_k^2) > c``.  The normal force is
+    ``N = k_c delta + d_c delta'`` (``delta = r_k - c``), applied only while it pushes
+    (N > 0, no pull), along ``-e_r``; regularised Coulomb friction ``mu N tanh(v / v_f)``
+    opposes the sliding velocity ``v = journal_radius Omega + (tangential velocity of the
+    plane)``.  The friction torque does nothing to the spin: the speed is an input (the
+    drive is taken as stiff).  The axial retainer acts the same way in 1-D, without friction.
+
+Start (parameter ``start_on_retainer``, default true)
+    At rest on both retainer bearings: x = 0, beta = 0, each bearing plane at
+    ``y_k = -(c + W_k / k_c)``, the static penetration of its share W_k of the weight, so
+    the first steps do not bounce (the magnets, once on, pull the rotor further in).
+
+Numerics
+    Inputs held over a step (zero-order hold), classic RK4 with ``substeps`` substeps; the
+    spin angle advances exactly (``Omega h``).  The right-hand side is plain float
+    arithmetic; outputs are evaluated at the end of the step with the step's inputs, so
+    they depend only on the state (no direct feedthrough).
+
+State vector of :meth:`derivatives` and :meth:`get_state`:
+``X = [beta, x, phi, y, z, beta', x', phi', y', z', theta]``.
+"""
+from __future__ import annotations
+
+import math
+
+from .. import rig
+from .._fmi import ParameterError, check, check_finite
+
+AXES = rig.AXES  # xA, yA, xB, yB, z
+COILS = tuple(f"i_{a}_{s}" for a in AXES for s in ("p", "n"))
+FORCES_EXT = ("f_xA", "f_yA", "f_xB", "f_yB", "f_z")
+INPUTS = COILS + ("speed",) + FORCES_EXT
+OUTPUTS = (tuple(f"d_{a}" for a in AXES) + tuple(f"g_{a}" for a in AXES) + tuple(f"F_{a}" for a in AXES)
+           + ("touchdown", "contact_force", "spin_angle"))
+STATE = ("beta", "x", "phi", "y", "z", "vbeta", "vx", "vphi", "vy", "vz", "theta")
+GAP_MIN = 1e-3  # smallest magnet gap used in the force law, as a fraction of x0
+_I_SPEED = INPUTS.index("speed")
+assert INPUTS.index("f_xA") == 11 and _I_SPEED == 10  # the order _prepare relies on
+
+
+class RotorModel:
+    """Rigid rotor with gyroscopic coupling, nonlinear magnets and retainer bearings.
+
+    See the module docstring.  ``params`` overrides some of ``rig.rotor_parameters()``;
+    an unknown name or a bad value raises :class:`fmus._fmi.ParameterError` naming it.
+    """
+
+    INPUTS = INPUTS
+    OUTPUTS = OUTPUTS
+
+    def __init__(self, params: dict | None = None, parameter_set: str = rig.DEFAULT_SET):
+        p = rig.defaults(rig.rotor_parameters(parameter_set))
+        if params:
+            unknown = set(params) - set(p)
+            if unknown:
+                raise ParameterError(f"unknown rotor parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
+            p.update(params)
+        check_finite(p, [k for k, v in p.items() if isinstance(v, float)])
+        check(p["mass"] > 0, "mass", "> 0 kg", p["mass"])
+        check(p["Jx"] > 0, "Jx", "> 0 kg.m2", p["Jx"])
+        check(p["Jz"] >= 0, "Jz", ">= 0 kg.m2", p["Jz"])
+        check(p["x0"] > 0, "x0", "> 0 m", p["x0"])
+        check(p["x0_axial"] > 0, "x0_axial", "> 0 m", p["x0_axial"])
+        check(p["K_radial"] > 0, "K_radial", "> 0 N.m2/A2", p["K_radial"])
+        check(p["K_axial"] > 0, "K_axial", "> 0 N.m2/A2", p["K_axial"])
+        check(0 < p["clearance"] < p["x0"], "clearance", f"in (0, x0 = {p['x0']!r}) m", p["clearance"])
+        check(0 < p["clearance_axial"] < p["x0_axial"], "clearance_axial",
+              f"in (0, x0_axial = {p['x0_axial']!r}) m", p["clearance_axial"])
+        check(p["contact_stiffness"] > 0, "contact_stiffness", "> 0 N/m", p["contact_stiffness"])
+        check(p["contact_damping"] >= 0, "contact_damping", ">= 0 N.s/m", p["contact_damping"])
+        check(p["contact_friction"] >= 0, "contact_friction", ">= 0", p["contact_friction"])
+        check(p["journal_radius"] >= 0, "journal_radius", ">= 0 m", p["journal_radius"])
+        check(p["friction_velocity"] > 0, "friction_velocity", "> 0 m/s", p["friction_velocity"])
+        check(p["unbalance"] >= 0, "unbalance", ">= 0 kg.m", p["unbalance"])
+        check(p["z_bearing_A"] != p["z_bearing_B"], "z_bearing_A", f"!= z_bearing_B = {p['z_bearing_B']!r} m",
+              p["z_bearing_A"])
+        sub = p["substeps"]
+        check(isinstance(sub, int) or (isinstance(sub, float) and sub == int(sub)), "substeps", "an integer", sub)
+        check(sub >= 1, "substeps", ">= 1", sub)
+        p["substeps"] = int(sub)
+        self.p = p
+        self.m, self.Jx, self.Jz = p["mass"], p["Jx"], p["Jz"]
+        self.zA, self.zB = p["z_bearing_A"], p["z_bearing_B"]
+        self.zsA, self.zsB = p["z_sensor_A"], p["z_sensor_B"]
+        self.x0, self.x0a = p["x0"], p["x0_axial"]
+        self.Kr, self.Ka = p["K_radial"], p["K_axial"]
+        self.c, self.ca = p["clearance"], p["clearance_axial"]
+        self.kc, self.dc = p["contact_stiffness"], p["contact_damping"]
+        self.mu, self.R, self.vf = p["contact_friction"], p["journal_radius"], p["friction_velocity"]
+        self.grav = p["gravity"]
+        self.U = p["unbalance"]
+        self.substeps = p["substeps"]
+        self._cur = [0.0] * 19  # per-step constants (from the held inputs), see _prepare
+        self._out7 = [0.0] * 7  # magnet forces, touchdown, contact force of the last output evaluation
+        self._acc = self._make_acc()
+        self.y = [0.0] * len(OUTPUTS)
+        self.X = [0.0] * len(STATE)
+        self.t = 0.0
+        self.reset()
+
+    # ---- initial state ------------------------------------------------------------------
+    def initial_state(self) -> list:
+        """The state vector X at t = 0 from the parameters (see the module docstring)."""
+        p = self.p
+        X = [0.0] * len(STATE)
+        if p["start_on_retainer"]:
+            zA, zB = self.zA, self.zB
+            W = self.m * self.grav
+            WA, WB = -zB * W / (zA - zB), zA * W / (zA - zB)  # weight shares, moment balance about the CG
+            yA = -(self.c + max(WA, 0.0) / self.kc)
+            yB = -(self.c + max(WB, 0.0) / self.kc)
+            phi = (yA - yB) / (zA - zB)
+            X[2], X[3] = phi, yA - phi * zA
+            X[4] = p["initial_z"]
+        else:
+            X[0:5] = [p["initial_tilt_x"], p["initial_x"], p["initial_tilt_y"], p["initial_y"], p["initial_z"]]
+            X[5:10] = [p["initial_tilt_rate_x"], p["initial_vx"], p["initial_tilt_rate_y"], p["initial_vy"],
+                       p["initial_vz"]]
+            for plane, zk in (("A", self.zA), ("B", self.zB)):
+                for ax, g in (("x", X[1] + X[0] * zk), ("y", X[3] + X[2] * zk)):
+                    if not abs(g) < self.x0:
+                        raise ParameterError(f"parameter 'initial_{ax}' (with the tilts) puts bearing plane {plane} "
+                                             f"at {g!r} m: it must be within the air gap x0 = {self.x0!r} m")
+        check(abs(X[4]) < self.x0a, "initial_z", f"within the axial air gap x0_axial = {self.x0a!r} m", X[4])
+        X[10] = p["unbalance_phase"]
+        return X
+
+    def reset(self, u=None) -> None:
+        """Back to the initial state; outputs for the inputs u (default: the bias currents, at rest)."""
+        self.X[:] = self.initial_state()
+        self.t = 0.0
+        self.update_outputs(self.default_inputs() if u is None else u)
+
+    def default_inputs(self) -> list:
+        """Inputs at their start values: bias current i0 in every coil, at rest, no external force."""
+        return [rig.I0] * len(COILS) + [0.0] + [0.0] * len(FORCES_EXT)
+
+    # ---- right-hand side ----------------------------------------------------------------
+    def _prepare(self, u) -> None:
+        """Per-step constants from the held inputs u (INPUTS order)."""
+        Kr, Ka = self.Kr, self.Ka
+        om = u[_I_SPEED]
+        self._cur[:] = (Kr * u[0] * u[0], Kr * u[1] * u[1], Kr * u[2] * u[2], Kr * u[3] * u[3],
+                        Kr * u[4] * u[4], Kr * u[5] * u[5], Kr * u[6] * u[6], Kr * u[7] * u[7],
+                        Ka * u[8] * u[8], Ka * u[9] * u[9],
+                        om,  # speed Omega
+                        self.Jz * om,  # polar angular momentum Jz Omega
+                        self.R * om,  # journal surface speed
+                        self.U * om * om,  # unbalance force amplitude
+                        u[11], u[12], u[13], u[14], u[15])  # external forces
+
+    def _make_acc(self):
+        """The acceleration function, with the geometry bound as closure constants (speed)."""
+        m, Jx = self.m, self.Jx
+        zA, zB = self.zA, self.zB
+        x0, x0a = self.x0, self.x0a
+        gmin, gmina = GAP_MIN * x0, GAP_MIN * x0a
+        c, c2, ca = self.c, self.c * self.c, self.ca
+        kc, dc, mu, vf = self.kc, self.dc, self.mu, self.vf
+        grav = self.grav
+        sqrt, tanh = math.sqrt, math.tanh
+        cur = self._cur  # filled in place by _prepare
+
+        def radial_contact(xk, yk, vxk, vyk, vsurf):
+            """Retainer force (fx, fy, |F|) at one bearing plane in contact (r > c)."""
+            r = sqrt(xk * xk + yk * yk)
+            nx, ny = xk / r, yk / r
+            N = kc * (r - c) + dc * (vxk * nx + vyk * ny)
+            if N <= 0.0:
+                return 0.0, 0.0, 0.0
+            vs = vsurf + ny * -vxk + nx * vyk  # sliding speed along the tangent (-ny, nx)
+            Ff = -mu * N * tanh(vs / vf)
+            return -N * nx - Ff * ny, -N * ny + Ff * nx, sqrt(N * N + Ff * Ff)
+
+        def acc(b, x, p, y, z, vb, vx, vp, vy, vz, fux, fuy, out):
+            kpxA, knxA, kpyA, knyA, kpxB, knxB, kpyB, knyB, kpz, knz, om, H, vsurf, uf, \
+                exA, eyA, exB, eyB, ez = cur
+            xA = x + b * zA
+            yA = y + p * zA
+            xB = x + b * zB
+            yB = y + p * zB
+            # magnet pairs (inlined for speed): F = K i_p^2/(x0 - g)^2 - K i_n^2/(x0 + g)^2
+            g1 = x0 - xA
+            g2 = x0 + xA
+            if g1 < gmin or g2 < gmin:
+                g1, g2 = max(g1, gmin), max(g2, gmin)
+            FxA = kpxA / (g1 * g1) - knxA / (g2 * g2)
+            g1 = x0 - yA
+            g2 = x0 + yA
+            if g1 < gmin or g2 < gmin:
+                g1, g2 = max(g1, gmin), max(g2, gmin)
+            FyA = kpyA / (g1 * g1) - knyA / (g2 * g2)
+            g1 = x0 - xB
+            g2 = x0 + xB
+            if g1 < gmin or g2 < gmin:
+                g1, g2 = max(g1, gmin), max(g2, gmin)
+            FxB = kpxB / (g1 * g1) - knxB / (g2 * g2)
+            g1 = x0 - yB
+            g2 = x0 + yB
+            if g1 < gmin or g2 < gmin:
+                g1, g2 = max(g1, gmin), max(g2, gmin)
+            FyB = kpyB / (g1 * g1) - knyB / (g2 * g2)
+            g1 = x0a - z
+            g2 = x0a + z
+            if g1 < gmina or g2 < gmina:
+                g1, g2 = max(g1, gmina), max(g2, gmina)
+            Fz = kpz / (g1 * g1) - knz / (g2 * g2)
+            fxA = FxA + exA
+            fyA = FyA + eyA
+            fxB = FxB + exB
+            fyB = FyB + eyB
+            fz = Fz + ez
+            cmax = 0.0
+            if xA * xA + yA * yA > c2:
+                cx, cy, cf = radial_contact(xA, yA, vx + vb * zA, vy + vp * zA, vsurf)
+                fxA += cx
+                fyA += cy
+                cmax = cf
+            if xB * xB + yB * yB > c2:
+                cx, cy, cf = radial_contact(xB, yB, vx + vb * zB, vy + vp * zB, vsurf)
+                fxB += cx
+                fyB += cy
+                if cf > cmax:
+                    cmax = cf
+            if z > ca:
+                N = kc * (z - ca) + dc * vz
+                if N > 0.0:
+                    fz -= N
+                    if N > cmax:
+                        cmax = N
+            elif z < -ca:
+                N = kc * (-z - ca) - dc * vz
+                if N > 0.0:
+                    fz += N
+                    if N > cmax:
+                        cmax = N
+            if out is not None:
+                out[0:7] = (FxA, FyA, FxB, FyB, Fz, 1.0 if cmax > 0.0 else 0.0, cmax)
+            return ((zA * fxA + zB * fxB - H * vp) / Jx,
+                    (fxA + fxB + fux) / m,
+                    (zA * fyA + zB * fyB + H * vb) / Jx,
+                    (fyA + fyB + fuy) / m - grav,
+                    fz / m)
+
+        return acc
+
+    def derivatives(self, X, u) -> list:
+        """dX/dt for the state X (STATE order) and inputs u (INPUTS order); for tests and linearisation."""
+        self._prepare(u)
+        th = X[10]
+        uf = self._cur[13]
+        a = self._acc(*X[0:10], uf * math.cos(th), uf * math.sin(th), None)
+        return list(X[5:10]) + list(a) + [self._cur[10]]
+
+    # ---- stepping -----------------------------------------------------------------------
+    def step(self, t: float, h: float, u) -> None:
+        """Advance from t to t + h with the inputs u (INPUTS order) held."""
+        if not h > 0.0:
+            raise ValueError(f"communication step must be > 0 s, got {h!r}")
+        self._prepare(u)
+        cur = self._cur
+        acc = self._acc
+        om, uf = cur[10], cur[13]
+        n = self.substeps
+        dt = h / n
+        d2 = 0.5 * dt
+        d6 = dt / 6.0
+        b, x, p, y, z, vb, vx, vp, vy, vz, th = self.X
+        cos, sin = math.cos, math.sin
+        ux0 = uy0 = uxm = uym = ux1 = uy1 = 0.0
+        for _ in range(n):
+            if uf != 0.0:
+                ux0, uy0 = uf * cos(th), uf * sin(th)
+                tm = th + om * d2
+                uxm, uym = uf * cos(tm), uf * sin(tm)
+                t1 = th + om * dt
+                ux1, uy1 = uf * cos(t1), uf * sin(t1)
+            a1b, a1x, a1p, a1y, a1z = acc(b, x, p, y, z, vb, vx, vp, vy, vz, ux0, uy0, None)
+            vb2, vx2, vp2, vy2, vz2 = vb + d2 * a1b, vx + d2 * a1x, vp + d2 * a1p, vy + d2 * a1y, vz + d2 * a1z
+            a2b, a2x, a2p, a2y, a2z = acc(b + d2 * vb, x + d2 * vx, p + d2 * vp, y + d2 * vy, z + d2 * vz,
+                                          vb2, vx2, vp2, vy2, vz2, uxm, uym, None)
+            vb3, vx3, vp3, vy3, vz3 = vb + d2 * a2b, vx + d2 * a2x, vp + d2 * a2p, vy + d2 * a2y, vz + d2 * a2z
+            a3b, a3x, a3p, a3y, a3z = acc(b + d2 * vb2, x + d2 * vx2, p + d2 * vp2, y + d2 * vy2, z + d2 * vz2,
+                                          vb3, vx3, vp3, vy3, vz3, uxm, uym, None)
+            vb4, vx4, vp4, vy4, vz4 = vb + dt * a3b, vx + dt * a3x, vp + dt * a3p, vy + dt * a3y, vz + dt * a3z
+            a4b, a4x, a4p, a4y, a4z = acc(b + dt * vb3, x + dt * vx3, p + dt * vp3, y + dt * vy3, z + dt * vz3,
+                                          vb4, vx4, vp4, vy4, vz4, ux1, uy1, None)
+            b += d6 * (vb + 2.0 * (vb2 + vb3) + vb4)
+            x += d6 * (vx + 2.0 * (vx2 + vx3) + vx4)
+            p += d6 * (vp + 2.0 * (vp2 + vp3) + vp4)
+            y += d6 * (vy + 2.0 * (vy2 + vy3) + vy4)
+            z += d6 * (vz + 2.0 * (vz2 + vz3) + vz4)
+            vb += d6 * (a1b + 2.0 * (a2b + a3b) + a4b)
+            vx += d6 * (a1x + 2.0 * (a2x + a3x) + a4x)
+            vp += d6 * (a1p + 2.0 * (a2p + a3p) + a4p)
+            vy += d6 * (a1y + 2.0 * (a2y + a3y) + a4y)
+            vz += d6 * (a1z + 2.0 * (a2z + a3z) + a4z)
+            th += om * dt
+        X = self.X
+        X[0] = b
+        X[1] = x
+        X[2] = p
+        X[3] = y
+        X[4] = z
+        X[5] = vb
+        X[6] = vx
+        X[7] = vp
+        X[8] = vy
+        X[9] = vz
+        X[10] = th
+        self.t = t + h
+        self._publish(ux1, uy1)
+
+    # ---- outputs ------------------------------------------------------------------------
+    def update_outputs(self, u) -> None:
+        """Outputs for the present state with inputs u (INPUTS order)."""
+        self._prepare(u)
+        uf, th = self._cur[13], self.X[10]
+        self._publish(uf * math.cos(th), uf * math.sin(th))
+
+    def _publish(self, ux, uy) -> None:
+        b, x, p, y, z, vb, vx, vp, vy, vz, th = self.X
+        yv = self.y
+        self._acc(b, x, p, y, z, vb, vx, vp, vy, vz, ux, uy, self._out7)
+        zsA, zsB, zA, zB = self.zsA, self.zsB, self.zA, self.zB
+        yv[:] = (x + b * zsA, y + p * zsA, x + b * zsB, y + p * zsB, z,
+                 x + b * zA, y + p * zA, x + b * zB, y + p * zB, z, *self._out7, th)
+
+    # ---- helpers for tests and analysis -------------------------------------------------
+    def bearing_displacements(self) -> tuple:
+        """(x_A, y_A, x_B, y_B, z) at the bearing planes [m] from the present pose."""
+        b, x, p, y, z = self.X[0:5]
+        return (x + b * self.zA, y + p * self.zA, x + b * self.zB, y + p * self.zB, z)
+
+    def sensor_displacements(self) -> tuple:
+        """(x_A, y_A, x_B, y_B, z) at the sensor planes [m] from the present pose."""
+        b, x, p, y, z = self.X[0:5]
+        return (x + b * self.zsA, y + p * self.zsA, x + b * self.zsB, y + p * self.zsB, z)
+
+    def magnet_force(self, i_p: float, i_n: float, g: float, axial: bool = False) -> float:
+        """Force [N] of one magnet pair with coil currents i_p, i_n at displacement g (eq. 2-1, App. A)."""
+        K, x0 = (self.Ka, self.x0a) if axial else (self.Kr, self.x0)
+        return K * ((i_p / (x0 - g)) ** 2 - (i_n / (x0 + g)) ** 2)
+
+    # ---- state --------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        return {"X": list(self.X), "t": self.t, "y": list(self.y)}
+
+    def set_state(self, s: dict) -> None:
+        self.X[:] = s["X"]
+        self.t = s["t"]
+        self.y[:] = s["y"]
