@@ -36,6 +36,7 @@ UNITS = {
     "kg.m2": dict(kg=1, m=2),
     "s": dict(s=1),
     "Hz": dict(s=-1),
+    "1/s": dict(s=-1),
     "rad": dict(rad=1),
     "rad/s": dict(rad=1, s=-1),
     "A": dict(A=1),

@@ -150,8 +150,8 @@ PID_ORIGIN = "ASSUMED: tuned on the white-box model, see fmus/controller/design_
 
 # gains of the built-in decentralised PID (DSP units in and out), per axis group
 PID_GAINS = {
-    "radial": dict(kp=1.0, ki=100.0, kd=1e-3, fd=2000.0),
-    "axial": dict(kp=1.0, ki=100.0, kd=1e-3, fd=2000.0),
+    "radial": dict(kp=1.5, ki=150.0, kd=1.5e-3, fd=2000.0),
+    "axial": dict(kp=1.2, ki=60.0, kd=3e-3, fd=2000.0),
 }
 
 

@@ -1,0 +1,392 @@
+"""Plain model of the FDC controller board of the miniVS (thesis 1.2, 4.3.2, 5.1, Fig. 4-1).
+
+Signals (all in DSP units, 12 bit)
+    inputs ``s_<axis>`` (A/D values of the sensors), references ``r_<axis>`` (r2 of
+    thesis Fig. 4-1, subtracted: the error is ``e = r - s``) and excitations
+    ``e_<axis>`` (r1 of Fig. 4-1, added at the controller output); outputs ``u_<axis>``
+    (D/A values)::
+
+        u = sat(round(K(z) (r - s) + excitation)),  sat to [-2048, 2047]
+
+    Positive u gives a positive force, a positive displacement and a positive s, so
+    ``u = +K(z)(r - s)`` with positive gains is negative feedback.  Rounding is to the
+    nearest integer, halves upwards (``floor(v + 0.5)``).
+
+Controllers
+    * built-in (``controller_file`` empty): a decentralised PID per axis, gains per
+      axis group (radial, axial) from :mod:`fmus.rig`, discretised with Tustin at Ts::
+
+          K(z) = kp + ki (Ts/2) (z+1)/(z-1) + kd wd c (z-1) / ((c+wd) z - (c-wd)),
+          c = 2/Ts, wd = 2 pi fd
+
+      (:func:`pid_coefficients` gives its numerator and denominator).  The integrator
+      output is clamped to +-``integrator_limit`` (anti-windup, e.g. while the rotor
+      rests on its retainer bearings); within the clamp the PID is exactly K(z).
+    * downloaded (``controller_file``): a discrete state-space controller
+      ``x[k+1] = A x[k] + B e[k]``, ``u[k] = C x[k] + D e[k]`` read by
+      :func:`load_controller` (format: docs/controller_file_format.md).
+
+Timing
+    The board samples at ``Ts``; sample instants are ``t0 + k Ts``, counted with an
+    integer counter (time is never accumulated).  The communication step ``h`` must be
+    ``Ts`` or divide it (``Ts/h`` an integer within 1e-9 relative); any other step
+    raises ValueError.  At a step that starts at a sample instant t_k the controller
+    samples its inputs (the values set before that step) and computes u_k; after that
+    step the outputs show ``u_{k - delay_samples}`` and hold it until the step after the
+    next sample instant.  Before the first samples the outputs are 0.  The outputs do
+    not depend directly on the inputs (no feedthrough).
+
+    ``delay_samples = 1`` (default) is the DSP: the computation takes the sample period,
+    so the D/A is written one sample after the A/D.  With a Gauss-Seidel master that
+    steps the controller before the amplifiers, the amplifiers then see u_k from t_{k+1}
+    on: one sample of delay plus the zero-order hold.  A Jacobi master (or the
+    amplifiers stepped first) adds one more sample.  ``delay_samples = 0`` outputs u_k
+    right after the sampling step.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+
+from .. import rig
+from .._fmi import ParameterError, check, check_finite
+
+AXES = rig.AXES
+INPUTS = tuple(f"s_{a}" for a in AXES) + tuple(f"r_{a}" for a in AXES) + tuple(f"e_{a}" for a in AXES)
+OUTPUTS = tuple(f"u_{a}" for a in AXES)
+DA_MIN, DA_MAX = -2048.0, 2047.0
+STEP_RTOL = 1e-9  # Ts/h must be an integer within this relative tolerance
+UNSTABLE_RTOL = 1e-9  # spectral radius above 1 + this: an unstable controller
+N = len(AXES)
+
+
+def pid_coefficients(kp: float, ki: float, kd: float, fd: float, Ts: float):
+    """Numerator and denominator (descending powers of z) of the discrete PID K(z).
+
+    ``K(z) = kp + ki (Ts/2)(z+1)/(z-1) + b (z-1)/(z-a)`` (Tustin) with ``c = 2/Ts``,
+    ``wd = 2 pi fd``, ``a = (c-wd)/(c+wd)``, ``b = kd wd c/(c+wd)``.
+    """
+    c, wd = 2.0 / Ts, 2.0 * math.pi * fd
+    a = (c - wd) / (c + wd)
+    b = kd * wd * c / (c + wd)
+    g = ki * Ts / 2.0
+
+    def mul(p, q):
+        r = [0.0] * (len(p) + len(q) - 1)
+        for i, x in enumerate(p):
+            for j, y in enumerate(q):
+                r[i + j] += x * y
+        return r
+
+    num = [kp * x + g * y + b * w for x, y, w in zip(mul([1, -1], [1, -a]), mul([1, 1], [1, -a]),
+                                                        mul([1, -1], [1, -1]))]
+    den = mul([1, -1], [1, -a])
+    return num, den
+
+
+# ---- controller files ------------------------------------------------------------------------
+FILE_PARAM = "controller_file"
+
+
+def _err(path, msg):
+    return ParameterError(f"parameter '{FILE_PARAM}' ({path}): {msg}")
+
+
+def save_controller(path, A, B, C, D, dt, inputs=AXES, outputs=AXES):
+    """Write one discrete state-space block to ``path`` (.npz or .json).
+
+    ``x[k+1] = A x[k] + B e[k]``, ``u[k] = C x[k] + D e[k]``, ``e = r - s``; ``inputs``
+    and ``outputs`` name the axes of the columns of B, D and the rows of C, D.
+    """
+    save_controller_blocks(path, [dict(A=A, B=B, C=C, D=D, inputs=inputs, outputs=outputs)], dt)
+
+
+def save_controller_blocks(path, blocks, dt):
+    """Write several blocks (dicts with A, B, C, D, inputs, outputs) sharing ``dt``."""
+    import numpy as np
+
+    path = os.fspath(path)
+    blocks = [dict(A=np.atleast_2d(np.asarray(b["A"], float)).reshape(len(b["A"]), -1) if len(b["A"]) else
+                   np.zeros((0, 0)), B=np.asarray(b["B"], float), C=np.asarray(b["C"], float),
+                   D=np.asarray(b["D"], float), inputs=list(b.get("inputs", AXES)),
+                   outputs=list(b.get("outputs", AXES))) for b in blocks]
+    if path.endswith(".json"):
+        doc = {"format": "amb-controller", "version": 1, "dt": float(dt),
+               "blocks": [{k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in b.items()} for b in blocks]}
+        with open(path, "w") as f:
+            json.dump(doc, f, indent=1)
+    elif path.endswith(".npz"):
+        arrays = {"dt": np.float64(dt)}
+        if len(blocks) == 1:
+            arrays.update({k: np.asarray(v) for k, v in blocks[0].items()})
+        else:
+            arrays["n_blocks"] = np.int64(len(blocks))
+            for i, b in enumerate(blocks):
+                arrays.update({f"{k}_{i}": np.asarray(v) for k, v in b.items()})
+        with open(path, "wb") as f:
+            np.savez(f, **arrays)
+    else:
+        raise ValueError(f"controller file {path!r}: expected a name ending in .npz or .json")
+
+
+def _read_blocks(path):
+    import numpy as np
+
+    if not os.path.isfile(path):
+        raise _err(path, f"no such file (working directory {os.getcwd()})")
+    try:
+        if path.endswith(".json"):
+            with open(path) as f:
+                doc = json.load(f)
+            if not isinstance(doc, dict):
+                raise ValueError("the JSON top level must be an object")
+            dt = doc.get("dt")
+            raw = doc["blocks"] if "blocks" in doc else [doc]
+        elif path.endswith(".npz"):
+            with np.load(path, allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+            dt = d.get("dt")
+            if "n_blocks" in d:
+                raw = [{k: d[f"{k}_{i}"] for k in ("A", "B", "C", "D", "inputs", "outputs") if f"{k}_{i}" in d}
+                       for i in range(int(d["n_blocks"]))]
+            else:
+                raw = [d]
+        else:
+            raise _err(path, "expected a file name ending in .npz or .json")
+    except ParameterError:
+        raise
+    except Exception as e:
+        raise _err(path, f"cannot read the file: {type(e).__name__}: {e}") from None
+    if dt is None:
+        raise _err(path, "no sample time 'dt' in the file")
+    return float(np.asarray(dt, float)), raw
+
+
+def load_controller(path, Ts: float | None = None, allow_unstable: bool = False):
+    """Read and check a controller file; return ``(A, B, C, D, dt)`` of the whole 5x5 controller.
+
+    The blocks are assembled block-diagonally over their states; the inputs of the result
+    are the errors of the axes in :data:`AXES` order, its outputs the D/A values in the
+    same order.  Raises :class:`ParameterError` naming ``controller_file``.
+    """
+    import numpy as np
+
+    path = os.path.abspath(os.fspath(path))
+    dt, raw = _read_blocks(path)
+    if not math.isfinite(dt) or dt <= 0:
+        raise _err(path, f"dt must be a finite sample time > 0 s, got {dt!r}")
+    if Ts is not None and abs(dt - Ts) > 1e-9 * Ts:
+        raise _err(path, f"dt = {dt!r} s differs from the controller sample time Ts = {Ts!r} s")
+    blocks, driven = [], {}
+    for i, b in enumerate(raw):
+        where = f"block {i}: " if len(raw) > 1 else ""
+        missing = [k for k in ("A", "B", "C", "D") if k not in b]
+        if missing:
+            raise _err(path, f"{where}missing matrices {missing}; expected A, B, C and D")
+        try:
+            M = {k: np.array(b[k], dtype=float) for k in ("A", "B", "C", "D")}
+        except (TypeError, ValueError) as e:
+            raise _err(path, f"{where}matrices must be numeric arrays: {e}") from None
+        names = {}
+        for k in ("inputs", "outputs"):
+            v = b.get(k, AXES)
+            v = [str(x) for x in np.asarray(v).ravel().tolist()] if not isinstance(v, (list, tuple)) else \
+                [str(x) for x in v]
+            bad = [x for x in v if x not in AXES]
+            if bad:
+                raise _err(path, f"{where}unknown axis names {bad} in '{k}'; expected names from {list(AXES)}")
+            if len(set(v)) != len(v):
+                raise _err(path, f"{where}axis names repeated in '{k}': {v}")
+            names[k] = v
+        ni, no = len(names["inputs"]), len(names["outputs"])
+        B_ = M["B"]
+        nx = B_.shape[0] if B_.ndim == 2 else (0 if B_.size == 0 else None)
+        if nx is None:
+            raise _err(path, f"{where}B has shape {B_.shape}; expected (n, {ni}) for {ni} inputs")
+        if M["A"].size == 0 and nx == 0:
+            M["A"] = np.zeros((0, 0))
+        if M["B"].size == 0 and nx == 0:
+            M["B"] = np.zeros((0, ni))
+        if M["C"].size == 0 and nx == 0:
+            M["C"] = np.zeros((no, 0))
+        expected = {"A": (nx, nx), "B": (nx, ni), "C": (no, nx), "D": (no, ni)}
+        why = {"A": f"for {nx} states", "B": f"for {ni} inputs", "C": f"for {no} outputs", "D":
+               f"for {no} outputs and {ni} inputs"}
+        for k in ("A", "B", "C", "D"):
+            if M[k].shape != expected[k]:
+                raise _err(path, f"{where}{k} has shape {M[k].shape}; expected {expected[k]} {why[k]}")
+            if not np.all(np.isfinite(M[k])):
+                raise _err(path, f"{where}{k} has non-finite entries")
+        if nx:
+            rho = float(np.max(np.abs(np.linalg.eigvals(M["A"]))))
+            if rho > 1.0 + UNSTABLE_RTOL and not allow_unstable:
+                raise _err(path, f"{where}the controller is unstable: A has spectral radius {rho:.9g} > 1; "
+                                 "expected <= 1 (set 'allow_unstable_controller' to accept it)")
+        for a in names["outputs"]:
+            if a in driven:
+                raise _err(path, f"{where}output axis {a!r} is already driven by block {driven[a]}")
+            driven[a] = i
+        blocks.append((M, names))
+    missing = [a for a in AXES if a not in driven]
+    if missing:
+        raise _err(path, f"no block drives the outputs {missing}; expected every axis of {list(AXES)}")
+    n = sum(M["A"].shape[0] for M, _ in blocks)
+    A = np.zeros((n, n))
+    B = np.zeros((n, N))
+    C = np.zeros((N, n))
+    D = np.zeros((N, N))
+    o = 0
+    for M, names in blocks:
+        nx = M["A"].shape[0]
+        ii = [AXES.index(a) for a in names["inputs"]]
+        oo = [AXES.index(a) for a in names["outputs"]]
+        A[o:o + nx, o:o + nx] = M["A"]
+        B[o:o + nx, ii] = M["B"]
+        C[np.ix_(oo, range(o, o + nx))] = M["C"]
+        D[np.ix_(oo, ii)] = M["D"]
+        o += nx
+    return A, B, C, D, dt
+
+
+# ---- the model -------------------------------------------------------------------------------
+class ControllerModel:
+    """The FDC board: see the module docstring."""
+
+    INPUTS = INPUTS
+    OUTPUTS = OUTPUTS
+
+    def __init__(self, params: dict | None = None):
+        p = rig.defaults(rig.controller_parameters())
+        if params:
+            unknown = set(params) - set(p)
+            if unknown:
+                raise ValueError(f"unknown controller parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
+            p.update(params)
+        check_finite(p, [k for k, v in p.items() if isinstance(v, float)])
+        check(isinstance(p["Ts"], (int, float)) and p["Ts"] > 0, "Ts", "> 0 s", p["Ts"])
+        check(int(p["delay_samples"]) == p["delay_samples"] and 0 <= p["delay_samples"] <= 1000,
+              "delay_samples", "an integer in [0, 1000]", p["delay_samples"])
+        check(isinstance(p["controller_file"], str), "controller_file", "a file name (string)", p["controller_file"])
+        check(p["integrator_limit"] > 0, "integrator_limit", "> 0 DSP units", p["integrator_limit"])
+        for grp in ("radial", "axial"):
+            for g in ("kp", "ki", "kd"):
+                check(p[f"{g}_{grp}"] >= 0, f"{g}_{grp}", ">= 0 (u = +K(r - s) is negative feedback)",
+                      p[f"{g}_{grp}"])
+            check(p[f"fd_{grp}"] > 0, f"fd_{grp}", "> 0 Hz", p[f"fd_{grp}"])
+        self.p = p
+        self.Ts = float(p["Ts"])
+        self.delay = int(p["delay_samples"])
+        self.file = p["controller_file"]
+        if self.file:
+            A, B, C, D, _ = load_controller(self.file, self.Ts, bool(p["allow_unstable_controller"]))
+            import numpy as np
+
+            self._np = np
+            self.nx = A.shape[0]
+            # one matmul per sample: [x+; u] = M [x; e]
+            self.M = np.block([[A, B], [C, D]])
+            self._xe = np.zeros(self.nx + N)
+            self._compute = self._compute_ss
+        else:
+            self._setup_pid()
+            self._compute = self._compute_pid
+        self.y = [0.0] * N
+        self.reset()
+
+    def _setup_pid(self):
+        p, Ts = self.p, self.Ts
+        self.pid = []
+        for a in AXES:
+            grp = "axial" if a == "z" else "radial"
+            kp, ki, kd, fd = (p[f"{g}_{grp}"] for g in ("kp", "ki", "kd", "fd"))
+            c, wd = 2.0 / Ts, 2.0 * math.pi * fd
+            self.pid.append((float(kp), float(ki) * Ts / 2.0, (c - wd) / (c + wd), kd * wd * c / (c + wd)))
+        self.ilim = float(p["integrator_limit"])
+
+    def reset(self) -> None:
+        """Power-up: zero controller state, no sample taken yet, outputs 0."""
+        if self.file:
+            self.x = [0.0] * self.nx
+        else:
+            self.x = [0.0] * (3 * N)  # per axis: integrator, derivative filter, previous error
+        self.k = 0  # samples taken
+        self.sub = 0  # communication steps since the last sample instant
+        self.m = 0  # communication steps per sample (0: not known yet)
+        self.line = [[0.0] * N for _ in range(self.delay)]  # u_{k-d} .. u_{k-1}
+        self.y[:] = [0.0] * N
+
+    # ---- one sample -------------------------------------------------------------------------
+    def _compute_pid(self, e):
+        x, lim = self.x, self.ilim
+        u = [0.0] * N
+        for j in range(N):
+            kp, g, a, b = self.pid[j]
+            ej = e[j]
+            ep = x[3 * j + 2]
+            xi = x[3 * j] + g * (ej + ep)
+            xi = lim if xi > lim else -lim if xi < -lim else xi
+            xd = a * x[3 * j + 1] + b * (ej - ep)
+            x[3 * j], x[3 * j + 1], x[3 * j + 2] = xi, xd, ej
+            u[j] = kp * ej + xi + xd
+        return u
+
+    def _compute_ss(self, e):
+        xe = self._xe
+        nx = self.nx
+        xe[:nx] = self.x
+        xe[nx:] = e
+        r = self.M @ xe
+        self.x = r[:nx].tolist()
+        return r[nx:].tolist()
+
+    def sample(self, inputs) -> list:
+        """u_k (D/A values) from the inputs (INPUTS order) at a sample instant; advances the state."""
+        e = [inputs[N + j] - inputs[j] for j in range(N)]
+        v = self._compute(e)
+        out = []
+        for j in range(N):
+            w = math.floor(v[j] + inputs[2 * N + j] + 0.5)
+            out.append(DA_MAX if w > DA_MAX else DA_MIN if w < DA_MIN else float(w))
+        self.k += 1
+        return out
+
+    def steps_per_sample(self, h: float) -> int:
+        ratio = self.Ts / h if h > 0 else math.nan
+        m = round(ratio) if math.isfinite(ratio) else 0
+        if m < 1 or abs(ratio - m) > STEP_RTOL * ratio:
+            raise ValueError(f"communication step {h!r} s does not divide the controller sample time "
+                             f"Ts = {self.Ts!r} s; expected Ts or Ts/n for an integer n "
+                             f"(Ts/h = {ratio:.9g})")
+        return m
+
+    def step(self, t: float, h: float, u) -> None:
+        """Advance from t to t + h with the inputs ``u`` (INPUTS order) held."""
+        m = self.steps_per_sample(h)
+        if m != self.m:
+            if self.sub != 0:
+                raise ValueError(f"communication step changed to {h!r} s between two sample instants "
+                                 f"(Ts = {self.Ts!r} s); change it only at a sample instant")
+            self.m = m
+        if self.sub == 0:
+            uk = self.sample(u)
+            if self.delay:
+                self.line.append(uk)
+                uk = self.line.pop(0)
+            self.y[:] = uk
+        self.sub += 1
+        if self.sub == m:
+            self.sub = 0
+
+    # ---- state ------------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        return {"x": list(self.x), "k": self.k, "sub": self.sub, "m": self.m,
+                "line": [list(v) for v in self.line], "y": list(self.y)}
+
+    def set_state(self, s: dict) -> None:
+        if len(s["x"]) != len(self.x) or len(s["line"]) != self.delay:
+            raise ValueError("controller state does not fit this controller (order or delay_samples differ)")
+        self.x = list(s["x"])
+        self.k, self.sub, self.m = int(s["k"]), int(s["sub"]), int(s["m"])
+        self.line = [list(v) for v in s["line"]]
+        self.y[:] = s["y"]
