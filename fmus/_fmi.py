@@ -22,9 +22,14 @@ import math
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, String
+try:  # inside an FMU: the private copy of pythonfmu shipped in this package (unique module name)
+    from ._pythonfmu.fmi2slave import Fmi2Slave
+    from ._pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+    from ._pythonfmu.variables import Boolean, Integer, Real, String
+except ImportError:  # in this project
+    from pythonfmu import Fmi2Slave
+    from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+    from pythonfmu.variables import Boolean, Integer, Real, String
 
 # name -> SI base-unit exponents (kg, m, s, A, K, mol, cd, rad) for UnitDefinitions
 UNITS = {

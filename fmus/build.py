@@ -33,14 +33,23 @@ STAMP = "resources/amb_build.json"
 
 _SCRIPT = '''"""Entry point of the {ident} FMU (written by `amb build`).
 
-The pythonfmu loader instantiates the class below; its implementation lives in the
+The pythonfmu loader instantiates the class {ident} below; its implementation lives in the
 package {lib} shipped beside this file (a private copy of the project's `fmus` package).
 """
-from {lib}.{name}.fmu import {slave} as Fmi2Slave  # the implementation, under the name the loader expects
+import ctypes as _ctypes
+
+from {lib}.{name}.fmu import {slave}
 
 
-class {ident}(Fmi2Slave):
+class {ident}({slave}):
     parameter_set = "{pset}"
+
+
+# The pythonfmu 0.7 loader re-executes this file with the module's namespace at every
+# fmi2Instantiate and then releases one reference to that namespace that it never took.
+# Taking the reference here, in the code it re-executes, keeps the count balanced, so
+# that any number of instances can be created in one process and the process exits cleanly.
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 '''
 
 
@@ -101,8 +110,13 @@ def build_fmu(name: str, out_dir: str | os.PathLike, parameter_set: str = "A") -
             _forget(lib, script)
         stamp = {"fmu": name, "model_identifier": ident, "parameter_set": parameter_set,
                  "source_hash": source_hash(name, parameter_set)}
+        import pythonfmu
+
         with zipfile.ZipFile(built, "a") as z:
             z.writestr(STAMP, json.dumps(stamp, indent=1))
+            # the slave's own copy of pythonfmu, under the FMU's unique package name
+            for f in sorted(Path(pythonfmu.__file__).parent.glob("*.py")):
+                z.write(f, f"resources/{lib}/_pythonfmu/{f.name}")
         # atomic replace: a reader never sees a half-written FMU
         fd, part = tempfile.mkstemp(prefix=f".{ident}.", suffix=".fmu.part", dir=out_dir)
         os.close(fd)

@@ -1,0 +1,26 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+class _LazyFMUs(dict):
+    """name -> path of an FMU built from the sources the first time it is asked for."""
+
+    def __init__(self, folder):
+        super().__init__()
+        self.folder = folder
+
+    def __missing__(self, name):
+        from fmus.build import build_fmu
+
+        self[name] = build_fmu(name, self.folder)
+        return self[name]
+
+
+@pytest.fixture(scope="session")
+def fmu_paths(tmp_path_factory):
+    """The FMUs, each built once per test session from the sources."""
+    return _LazyFMUs(tmp_path_factory.mktemp("fmus"))

@@ -1,0 +1,141 @@
+"""Amplifier/sensor cabinet: current loop, slew limit, scaling, A/D, noise, FMU behaviour.
+
+References: thesis 1.2 (50 V, 6 A, current controlled), 2.2 (bias + differential control),
+4.3.2 (24.4 um = 200 DSP units), 5.1 (A/D +-2048).
+"""
+import math
+import re
+
+import numpy as np
+import pytest
+
+from fmus import rig
+from fmus._fmi import ParameterError
+from fmus.amplifier.model import AmplifierModel, COILS, INPUTS, OUTPUTS
+from fmu_util import OpenFMU
+
+H = 1e-4
+P = rig.defaults(rig.amplifier_parameters())
+
+
+def run(model, u, n):
+    out = []
+    for k in range(n):
+        model.step(k * H, H, u)
+        out.append(list(model.y[:len(COILS)]))
+    return np.array(out)
+
+
+def test_small_signal_is_first_order_at_the_current_bandwidth():
+    m = AmplifierModel()
+    du = 10.0  # far from the voltage limit
+    i = run(m, [du, 0, 0, 0, 0] + [0] * 5, 5)
+    wb = 2 * math.pi * P["current_bandwidth"]
+    di = du * P["current_per_unit"]
+    t = H * np.arange(1, 6)
+    expected_p = P["i0"] + di * (1 - np.exp(-wb * t))
+    expected_n = P["i0"] - di * (1 - np.exp(-wb * t))
+    np.testing.assert_allclose(i[:, 0], expected_p, rtol=1e-12)
+    np.testing.assert_allclose(i[:, 1], expected_n, rtol=1e-12)
+    # the other axes stay at the bias current
+    np.testing.assert_allclose(i[:, 2:], P["i0"], rtol=1e-14)
+
+
+def test_large_step_is_slew_limited_by_the_bus_voltage():
+    """A 3 A step needs more than 50 V at 2 kHz: the coil follows L di/dt = V - R i."""
+    m = AmplifierModel()
+    i = run(m, [1024, 0, 0, 0, 0] + [0] * 5, 1)
+    L, R, V, i0 = P["inductance"], P["resistance"], P["bus_voltage"], P["i0"]
+    i_sat = V / R + (i0 - V / R) * math.exp(-H * R / L)
+    assert i[0, 0] == pytest.approx(i_sat, rel=1e-12)
+    # the negative side falls at -V: current decays towards -V/R, slope about -V/L
+    assert i[0, 1] == pytest.approx(-V / R + (i0 + V / R) * math.exp(-H * R / L), rel=1e-12)
+    # after the saturated arc the current reaches its reference exactly (no static error)
+    i = run(m, [1024, 0, 0, 0, 0] + [0] * 5, 60)
+    assert i[-1, 0] == pytest.approx(i0 + 1024 * P["current_per_unit"], rel=1e-9)
+    # i0 - 3 A is below zero: a magnet can only pull, the reference is clipped to 0
+    assert i[-1, 1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_slew_rate_gives_the_thesis_operating_range():
+    """Largest sinusoidal amplitude at 150 Hz is about V/(2 pi f L): 2.4-3.6 A (thesis 1.2)."""
+    amp = P["bus_voltage"] / (2 * math.pi * 150 * P["inductance"])
+    assert 2.4 <= amp <= 3.6
+
+
+def test_currents_stay_within_zero_and_imax():
+    m = AmplifierModel()
+    i = run(m, [2047, -2048, 5000, -5000, 0] + [0] * 5, 200)
+    assert i.min() >= 0.0
+    assert i.max() <= P["i_max"] * (1 + 1e-12)
+    assert i[-1, 0] == pytest.approx(P["i_max"], rel=1e-9)  # i0 + 2047 units saturates at 6 A
+    assert i[-1, 1] == pytest.approx(0.0, abs=1e-9)
+    assert i[-1, 2] == pytest.approx(0.0, abs=1e-9)  # xB driven to -2048: p side at 0
+    assert i[-1, 3] == pytest.approx(P["i_max"], rel=1e-9)
+
+
+def test_sensor_scaling_quantisation_and_range():
+    m = AmplifierModel()
+    assert m.sense(0, 24.4e-6) == 200.0  # thesis 4.3.2
+    assert m.sense(1, -24.4e-6) == -200.0
+    assert m.sense(2, 0.49 * 122e-9) == 0.0
+    assert m.sense(2, 0.51 * 122e-9) == 1.0
+    assert m.sense(3, 1e-3) == 2047.0  # 12-bit A/D
+    assert m.sense(4, -1e-3) == -2048.0
+
+
+def test_noise_is_seeded_and_reproducible():
+    a = AmplifierModel({"sensor_noise": 122e-9, "noise_seed": 7})
+    b = AmplifierModel({"sensor_noise": 122e-9, "noise_seed": 7})
+    c = AmplifierModel({"sensor_noise": 122e-9, "noise_seed": 8})
+    sa, sb, sc = [], [], []
+    for k in range(2000):
+        for m, s in ((a, sa), (b, sb), (c, sc)):
+            m.step(k * H, H, [0] * 10)
+            s.append(m.sense(0, 0.0))
+    assert sa == sb
+    assert sa != sc
+    # +-1 unit at rest (thesis 5.1): 1 unit RMS gives a standard deviation near 1
+    assert 0.8 < np.std(sa) < 1.3
+    # state holds the generator: restoring it reproduces the noise
+    st = a.get_state()
+    x1 = [a.step(0, H, [0] * 10) or a.sense(0, 0.0) for _ in range(10)]
+    a.set_state(st)
+    x2 = [a.step(0, H, [0] * 10) or a.sense(0, 0.0) for _ in range(10)]
+    assert x1 == x2
+
+
+@pytest.mark.parametrize("name,value,expected", [
+    ("inductance", 0.0, "> 0 H"),
+    ("i0", 7.0, "in [0, i_max"),
+    ("bus_voltage", 5.0, "> resistance * i_max"),
+    ("meters_per_unit", -1.0, "> 0 m"),
+    ("sensor_noise", float("nan"), "finite"),
+])
+def test_bad_parameters_name_the_parameter(name, value, expected):
+    with pytest.raises(ParameterError, match=f"'{name}'.*{re.escape(expected)}"):
+        AmplifierModel({name: value})
+
+
+def test_unknown_parameter_is_refused():
+    with pytest.raises(ValueError, match="unknown amplifier parameter"):
+        AmplifierModel({"inductence": 0.02})
+
+
+def test_fmu_matches_model_and_sensor_feedthrough(fmu_paths):
+    f = OpenFMU(fmu_paths["amplifier"]).init()
+    try:
+        m = AmplifierModel()
+        rng = np.random.default_rng(3)
+        for k in range(200):
+            u = list(rng.uniform(-3000, 3000, 5)) + list(rng.uniform(-3e-4, 3e-4, 5))
+            f.set_reals(INPUTS, u)
+            # direct feedthrough: the A/D value follows d before the step
+            s = f.get([f"s_{a}" for a in rig.AXES])
+            assert s == [m.sense(j, u[5 + j]) for j in range(5)]
+            f.fmu.doStep(k * H, H)
+            m.step(k * H, H, u)
+            y = f.get(list(COILS))
+            np.testing.assert_allclose(y, m.y[:len(COILS)], rtol=1e-12, atol=0)
+    finally:
+        f.close()

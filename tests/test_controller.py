@@ -1,0 +1,447 @@
+"""FDC controller board: PID and state-space implementations, sampling, D/A, files, FMU, design.
+
+References: thesis 1.2 (FDC board, 12-bit converters, downloadable controller matrices),
+4.3.2 (200-unit step = 24.4 um), 5.1 and Fig. 4-1 (e = r - s, excitation r1 at the
+controller output), ISO 14839-3 (sensitivity peak zones).
+"""
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from fmus import rig
+from fmus._fmi import ParameterError
+from fmus.controller.model import (AXES, INPUTS, OUTPUTS, ControllerModel, load_controller, pid_coefficients,
+                                   save_controller, save_controller_blocks)
+from fmu_util import OpenFMU
+
+P = rig.defaults(rig.controller_parameters())
+TS = P["Ts"]
+N = len(AXES)
+
+
+def inputs(s=(0,) * 5, r=(0,) * 5, e=(0,) * 5):
+    return list(s) + list(r) + list(e)
+
+
+def run(model, seq, h=TS):
+    """Step the model through the input rows ``seq`` (one row per step); outputs after each step."""
+    out = []
+    for k, u in enumerate(seq):
+        model.step(k * h, h, u)
+        out.append(list(model.y))
+    return np.array(out)
+
+
+def unrounded(model):
+    """Patch a model so that its outputs are not rounded or saturated (to compare with K(z))."""
+    def sample(u):
+        e = [u[N + j] - u[j] for j in range(N)]
+        v = model._compute(e)
+        model.k += 1
+        return [v[j] + u[2 * N + j] for j in range(N)]
+    model.sample = sample
+    return model
+
+
+# ---- PID ------------------------------------------------------------------------------------
+def test_pid_matches_its_transfer_function():
+    m = unrounded(ControllerModel({"delay_samples": 0}))
+    n = 300
+    rng = np.random.default_rng(3)
+    e = rng.normal(0.0, 20.0, (n, N))  # small enough that the integrator clamp stays inactive
+    out = run(m, [inputs(r=row) for row in e])
+    for j, axis in enumerate(AXES):
+        grp = "axial" if axis == "z" else "radial"
+        num, den = pid_coefficients(*(P[f"{g}_{grp}"] for g in ("kp", "ki", "kd", "fd")), TS)
+        expected = scipy.signal.dlsim(scipy.signal.dlti(num, den, dt=TS), e[:, j])[1][:, 0]
+        np.testing.assert_allclose(out[:, j], expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def test_pid_coefficients_are_the_stated_tustin_terms():
+    kp, ki, kd, fd = 1.3, 170.0, 2e-3, 1500.0
+    num, den = pid_coefficients(kp, ki, kd, fd, TS)
+    z = np.exp(1j * 2 * math.pi * 300.0 * TS)
+    c, wd = 2 / TS, 2 * math.pi * fd
+    s_t = c * (z - 1) / (z + 1)  # Tustin map
+    expected = kp + ki / s_t + kd * s_t / (1 + s_t / wd)
+    assert np.polyval(num, z) / np.polyval(den, z) == pytest.approx(expected, rel=1e-12)
+
+
+def test_integrator_holds_a_static_load_and_is_clamped():
+    m = ControllerModel({"delay_samples": 0})
+    # constant error: the integrator ramps at ki per second and stops at integrator_limit
+    out = run(m, [inputs(r=(1, 1, 1, 1, 1))] * 20)
+    g = P["ki_radial"] * TS
+    assert out[-1, 0] == math.floor(P["kp_radial"] + g * 19.5 + 0.5 + sum(
+        P["kd_radial"] * 0 for _ in ())) or abs(out[-1, 0] - (P["kp_radial"] + g * 19.5)) <= 0.5 + 1e-9
+    m = ControllerModel({"delay_samples": 0, "integrator_limit": 10.0})
+    x = run(m, [inputs(r=(5, 0, 0, 0, 0))] * 20000)
+    assert m.x[0] == pytest.approx(10.0, abs=0)
+    assert x[-1, 0] == math.floor(P["kp_radial"] * 5 + 10.0 + 0.5)
+
+
+# ---- D/A: rounding, saturation, excitation ----------------------------------------------------
+def test_output_is_rounded_to_integers_and_saturated_to_12_bit():
+    m = ControllerModel({"delay_samples": 0, "kp_radial": 1.0, "ki_radial": 0.0, "kd_radial": 0.0,
+                         "kp_axial": 1.0, "ki_axial": 0.0, "kd_axial": 0.0})
+    m.step(0.0, TS, inputs(r=(2.4, 2.5, -2.5, 3000.0, -3000.0)))
+    assert m.y == [2.0, 3.0, -2.0, 2047.0, -2048.0]
+    m.step(TS, TS, inputs(r=(0, 0, 0, 0, 0), e=(2047.4, 2047.6, -2048.6, 0.49, -0.51)))
+    assert m.y == [2047.0, 2047.0, -2048.0, 0.0, -1.0]
+    # the excitation is added after the controller: e = r - s for the controller itself
+    m.step(2 * TS, TS, inputs(s=(10, 0, 0, 0, 0), r=(4, 0, 0, 0, 0), e=(100, 0, 0, 0, 0)))
+    assert m.y[0] == 100.0 - 6.0
+
+
+# ---- timing: delay, sub-sampling, refused steps -----------------------------------------------
+def _impulse_rows(n, spp=1):
+    rows = [inputs()] * (n * spp)
+    rows = [list(r) for r in rows]
+    for k in range(spp):  # an impulse of one sample on r_xA
+        rows[k][N] = 100.0
+    return rows
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_delay_samples_shifts_the_output(delay):
+    ref = run(ControllerModel({"delay_samples": 0}), _impulse_rows(12))
+    out = run(ControllerModel({"delay_samples": delay}), _impulse_rows(12))
+    np.testing.assert_array_equal(out[:delay], 0.0)
+    np.testing.assert_array_equal(out[delay:], ref[:12 - delay])
+    assert ref[0, 0] != 0.0  # delay 0: the sample taken at t_0 shows right after the step from t_0
+
+
+@pytest.mark.parametrize("spp", [2, 5])
+def test_substeps_give_the_same_sampled_outputs(spp):
+    ref = run(ControllerModel(), _impulse_rows(12))
+    m = ControllerModel()
+    rows = _impulse_rows(12, spp)
+    out = run(m, rows, TS / spp)
+    # outputs held between samples; at the end of each sample period they equal the h = Ts run
+    np.testing.assert_array_equal(out[spp - 1::spp], ref)
+    for k in range(spp):
+        np.testing.assert_array_equal(out[k::spp], ref)
+    assert m.k == 12
+
+
+def test_inputs_between_samples_are_ignored():
+    m1, m2 = ControllerModel({"delay_samples": 0}), ControllerModel({"delay_samples": 0})
+    m1.step(0.0, TS / 2, inputs(r=(50, 0, 0, 0, 0)))
+    m1.step(TS / 2, TS / 2, inputs(r=(-999, 0, 0, 0, 0)))
+    m1.step(TS, TS / 2, inputs(r=(7, 0, 0, 0, 0)))
+    m2.step(0.0, TS, inputs(r=(50, 0, 0, 0, 0)))
+    m2.step(TS, TS, inputs(r=(7, 0, 0, 0, 0)))
+    assert m1.y == m2.y
+
+
+@pytest.mark.parametrize("h", [3e-5, 1.5e-4, 0.7e-4, 0.0, -1e-4])
+def test_a_step_that_does_not_divide_ts_is_refused(h):
+    m = ControllerModel()
+    with pytest.raises(ValueError, match=r"does not divide the controller sample time Ts = 0\.0001 s"):
+        m.step(0.0, h, inputs())
+    if h == 3e-5:
+        with pytest.raises(ValueError, match=r"communication step 3e-05 s does not divide"):
+            m.step(0.0, h, inputs())
+
+
+def test_changing_the_step_between_samples_is_refused():
+    m = ControllerModel()
+    m.step(0.0, TS / 2, inputs())
+    with pytest.raises(ValueError, match="between two sample instants"):
+        m.step(TS / 2, TS / 4, inputs())
+    m.step(TS / 2, TS / 2, inputs())
+    m.step(TS, TS / 4, inputs())  # at a sample instant it may change
+
+
+def test_state_round_trip_reproduces_the_run():
+    rng = np.random.default_rng(5)
+    rows = [inputs(s=rng.integers(-50, 50, 5), r=rng.integers(-50, 50, 5)) for _ in range(40)]
+    m = ControllerModel({"delay_samples": 2})
+    run(m, rows[:17], TS / 2)
+    state = m.get_state()
+    json.dumps(state)  # plain data
+    a = run(m, rows[17:], TS / 2)
+    m2 = ControllerModel({"delay_samples": 2})
+    m2.set_state(state)
+    b = run(m2, rows[17:], TS / 2)
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name, value, match", [
+    ("Ts", 0.0, "'Ts' must be > 0 s"),
+    ("Ts", -1e-4, "'Ts' must be > 0 s"),
+    ("delay_samples", -1, "'delay_samples' must be an integer"),
+    ("kp_radial", -1.0, "'kp_radial' must be >= 0"),
+    ("fd_axial", 0.0, "'fd_axial' must be > 0 Hz"),
+    ("Ts", math.nan, "'Ts' must be a finite number"),
+])
+def test_bad_parameters_are_refused(name, value, match):
+    with pytest.raises(ParameterError, match=match):
+        ControllerModel({name: value})
+
+
+# ---- state-space controller files ---------------------------------------------------------------
+def random_stable(n, ni, no, rng, radius=0.95):
+    A = rng.normal(size=(n, n))
+    A *= radius / max(abs(np.linalg.eigvals(A)))
+    return A, rng.normal(size=(n, ni)), rng.normal(size=(no, n)), rng.normal(size=(no, ni))
+
+
+def simulate(A, B, C, D, e):
+    x = np.zeros(A.shape[0])
+    out = []
+    for ek in e:
+        out.append(C @ x + D @ ek)
+        x = A @ x + B @ ek
+    return np.array(out)
+
+
+@pytest.mark.parametrize("ext", ["npz", "json"])
+def test_file_controller_round_trips_and_matches_a_hand_simulation(tmp_path, ext):
+    rng = np.random.default_rng(1)
+    A, B, C, D = random_stable(6, 5, 5, rng)
+    path = tmp_path / f"k.{ext}"
+    save_controller(path, A, B, C, D, TS)
+    A2, B2, C2, D2, dt = load_controller(path, TS)
+    for X, Y in ((A, A2), (B, B2), (C, C2), (D, D2)):
+        np.testing.assert_array_equal(X, Y)
+    assert dt == TS
+    m = unrounded(ControllerModel({"controller_file": str(path), "delay_samples": 0}))
+    e = np.zeros((50, 5))
+    e[:, 2] = 1.0  # unit step on the error of xB
+    out = run(m, [inputs(r=row) for row in e])
+    np.testing.assert_allclose(out, simulate(A, B, C, D, e), rtol=0, atol=1e-12)
+
+
+def test_file_blocks_radial_4x4_plus_axial_siso(tmp_path):
+    rng = np.random.default_rng(2)
+    Ar, Br, Cr, Dr = random_stable(8, 4, 4, rng)
+    Az, Bz, Cz, Dz = random_stable(2, 1, 1, rng)
+    radial = ["xB", "xA", "yA", "yB"]  # any order: the names map the columns and rows
+    path = tmp_path / "blocks.npz"
+    save_controller_blocks(path, [dict(A=Ar, B=Br, C=Cr, D=Dr, inputs=radial, outputs=radial),
+                                  dict(A=Az, B=Bz, C=Cz, D=Dz, inputs=["z"], outputs=["z"])], TS)
+    m = unrounded(ControllerModel({"controller_file": str(path), "delay_samples": 0}))
+    e = rng.normal(size=(30, 5))
+    out = run(m, [inputs(r=row) for row in e])
+    idx = [AXES.index(a) for a in radial]
+    np.testing.assert_allclose(out[:, idx], simulate(Ar, Br, Cr, Dr, e[:, idx]), atol=1e-12)
+    np.testing.assert_allclose(out[:, 4:], simulate(Az, Bz, Cz, Dz, e[:, 4:]), atol=1e-12)
+
+
+def test_per_axis_static_blocks_in_json(tmp_path):
+    path = tmp_path / "gains.json"
+    blocks = [dict(A=[], B=[], C=[], D=[[k + 1.0]], inputs=[a], outputs=[a]) for k, a in enumerate(AXES)]
+    with open(path, "w") as f:
+        json.dump({"dt": TS, "blocks": blocks}, f)
+    m = ControllerModel({"controller_file": str(path), "delay_samples": 0})
+    m.step(0.0, TS, inputs(r=(10, 10, 10, 10, 10)))
+    assert m.y == [10.0, 20.0, 30.0, 40.0, 50.0]
+
+
+def test_a_20th_order_mimo_controller_runs_fast_enough(tmp_path):
+    import time
+
+    rng = np.random.default_rng(4)
+    A, B, C, D = random_stable(24, 5, 5, rng, 0.999)
+    path = tmp_path / "hinf.npz"
+    save_controller(path, A, B, C * 0.01, D * 0.01, TS)
+    m = ControllerModel({"controller_file": str(path)})
+    u = inputs(s=(3, -2, 1, 0, 4))
+    t0 = time.perf_counter()
+    for k in range(2000):
+        m.step(k * TS, TS, u)
+    per_step = (time.perf_counter() - t0) / 2000
+    assert all(math.isfinite(v) and v == round(v) for v in m.y)
+    assert per_step < 2e-4, f"{per_step * 1e6:.0f} us per step"
+
+
+def test_relative_paths_resolve_against_the_working_directory(tmp_path, monkeypatch):
+    rng = np.random.default_rng(6)
+    save_controller(tmp_path / "k.npz", *random_stable(3, 5, 5, rng), TS)
+    monkeypatch.chdir(tmp_path)
+    ControllerModel({"controller_file": "k.npz"})
+
+
+def _expect_error(params, *fragments):
+    with pytest.raises(ParameterError) as info:
+        ControllerModel(params)
+    msg = str(info.value)
+    assert "'controller_file'" in msg
+    for f in fragments:
+        assert f in msg, msg
+    return msg
+
+
+def test_bad_controller_files_are_refused(tmp_path):
+    rng = np.random.default_rng(7)
+    A, B, C, D = random_stable(4, 5, 5, rng)
+    _expect_error({"controller_file": str(tmp_path / "missing.npz")}, "no such file", "missing.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    _expect_error({"controller_file": str(bad)}, "cannot read the file")
+    badj = tmp_path / "bad.json"
+    badj.write_text("{not json")
+    _expect_error({"controller_file": str(badj)}, "cannot read the file")
+    p = tmp_path / "dims.npz"
+    save_controller(p, A, B[:, :3], C, D, TS)
+    _expect_error({"controller_file": str(p)}, "B has shape (4, 3); expected (4, 5) for 5 inputs")
+    save_controller(p, A, B, C[:, :2], D, TS)
+    _expect_error({"controller_file": str(p)}, "C has shape (5, 2); expected (5, 4) for 5 outputs")
+    save_controller(p, A, B, C, D, 2e-4)
+    _expect_error({"controller_file": str(p)}, "dt = 0.0002 s differs from the controller sample time Ts = 0.0001 s")
+    Ab = A.copy()
+    Ab[0, 0] = np.nan
+    save_controller(p, Ab, B, C, D, TS)
+    _expect_error({"controller_file": str(p)}, "A has non-finite entries")
+    save_controller(p, A * 1.2 / 0.95, B, C, D, TS)
+    _expect_error({"controller_file": str(p)}, "unstable", "spectral radius 1.2", "allow_unstable_controller")
+    ControllerModel({"controller_file": str(p), "allow_unstable_controller": True})  # accepted when asked
+    save_controller_blocks(p, [dict(A=A, B=B[:, :4], C=C[:4], D=D[:4, :4], inputs=AXES[:4], outputs=AXES[:4])], TS)
+    _expect_error({"controller_file": str(p)}, "no block drives the outputs ['z']")
+    save_controller(p, A, B, C, D, TS, inputs=["xA", "yA", "xB", "yB", "w"])
+    _expect_error({"controller_file": str(p)}, "unknown axis names ['w']")
+
+
+def test_integrators_have_radius_one_and_are_accepted(tmp_path):
+    p = tmp_path / "integ.npz"
+    save_controller(p, np.eye(5), np.eye(5) * TS, np.eye(5), np.eye(5), TS)
+    m = ControllerModel({"controller_file": str(p), "delay_samples": 0})
+    assert m.nx == 5
+
+
+# ---- the FMU ----------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fmu_path(tmp_path_factory):
+    from fmus.build import build_fmu
+
+    return build_fmu("controller", tmp_path_factory.mktemp("controller_fmu"))
+
+
+def _open(fmu_path, params=None, t0=0.0):
+    f = OpenFMU(fmu_path)
+    f.fmu.setupExperiment(startTime=t0)
+    f.fmu.enterInitializationMode()
+    for name, value in (params or {}).items():
+        if f.vars[name].type == "String":
+            f.fmu.setString([f.vr[name]], [value.encode() if isinstance(value, str) else value])
+        else:
+            f.set(name, value)
+    return f
+
+
+def test_fmu_validates(fmu_path):
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(fmu_path)) == []
+    import fmpy
+
+    md = fmpy.read_model_description(str(fmu_path))
+    names = [v.name for v in md.modelVariables]
+    assert [n for n in names if n in INPUTS] == list(INPUTS)
+    assert [n for n in names if n in OUTPUTS] == list(OUTPUTS)
+    for v in md.modelVariables:
+        if v.name in INPUTS + OUTPUTS:
+            assert v.unit == "DSP"
+    assert all(not u.dependencies for u in md.outputs)  # no direct feedthrough
+
+
+@pytest.mark.parametrize("use_file", [False, True])
+def test_fmu_and_model_agree_and_state_reproduces(fmu_path, tmp_path, use_file):
+    params = {"delay_samples": 1}
+    if use_file:
+        rng = np.random.default_rng(8)
+        A, B, C, D = random_stable(20, 5, 5, rng)
+        path = tmp_path / "k.npz"
+        save_controller(path, A, B, C, D, TS)
+        params["controller_file"] = str(path)
+    f = _open(fmu_path, params)
+    f.fmu.exitInitializationMode()
+    m = ControllerModel(params)
+    rng = np.random.default_rng(9)
+    vr_in = [f.vr[n] for n in INPUTS]
+    vr_out = [f.vr[n] for n in OUTPUTS]
+    h = TS / 2
+    rows = [inputs(s=rng.integers(-300, 300, 5), r=rng.integers(-100, 100, 5), e=rng.normal(0, 10, 5))
+            for _ in range(60)]
+    saved, after = None, []
+    try:
+        for k, u in enumerate(rows):
+            if k == 30:
+                saved = f.fmu.getFMUstate()
+            f.fmu.setReal(vr_in, [float(v) for v in u])
+            f.fmu.doStep(k * h, h)
+            m.step(k * h, h, u)
+            y = f.fmu.getReal(vr_out)
+            np.testing.assert_allclose(y, m.y, rtol=0, atol=1e-12)
+            if k >= 30:
+                after.append(y)
+        f.fmu.setFMUstate(saved)
+        for k, u in enumerate(rows[30:], start=30):
+            f.fmu.setReal(vr_in, [float(v) for v in u])
+            f.fmu.doStep(k * h, h)
+            assert f.fmu.getReal(vr_out) == after[k - 30]
+        f.fmu.freeFMUstate(saved)
+    finally:
+        f.close()
+
+
+def test_fmu_refuses_a_step_that_does_not_divide_ts(fmu_path):
+    f = _open(fmu_path)
+    f.fmu.exitInitializationMode()
+    try:
+        with pytest.raises(Exception):
+            f.fmu.doStep(0.0, 3e-5)
+        assert any("communication step 3e-05 s does not divide the controller sample time Ts = 0.0001 s" in m
+                   for m in f.errors()), f.messages
+    finally:
+        f.close()
+
+
+@pytest.mark.parametrize("params, fragment", [
+    ({"controller_file": "/nonexistent/k.npz"}, "parameter 'controller_file'"),
+    ({"Ts": 0.0}, "parameter 'Ts' must be > 0 s"),
+])
+def test_fmu_initialisation_fails_with_a_message_naming_the_parameter(fmu_path, params, fragment):
+    f = _open(fmu_path, params)
+    try:
+        with pytest.raises(Exception):
+            f.fmu.exitInitializationMode()
+        assert any(fragment in m for m in f.errors()), f.messages
+    finally:
+        f.close()
+
+
+# ---- the design model: the built-in PID stabilises the linear closed loop ----------------------
+@pytest.mark.parametrize("rpm", [0.0, 30000.0])
+@pytest.mark.parametrize("n_delay", [1, 2])
+def test_pid_stabilises_the_linear_model(rpm, n_delay, capsys):
+    pytest.importorskip("control")
+    from fmus.controller import design_pid
+
+    a = design_pid.analyse(design_pid.stored_gains(), "A", rpm, n_delay)
+    with capsys.disabled():
+        sp = a["sensitivity_peak"]
+        print(f"\nset A {rpm:.0f} rpm, {n_delay} sample delay: spectral radius {a['spectral_radius']:.5f}, "
+              "sensitivity peaks " + ", ".join(f"{k} {v:.2f}" for k, v in sp.items()))
+        if a["stable"]:
+            st = a["step"]["xA"]
+            print(f"  200-unit step xA: rise {st['rise_s'] * 1e3:.2f} ms, settling {st['settling_2pct_s'] * 1e3:.1f} ms, "
+                  f"overshoot {st['overshoot_pct']:.0f} %")
+    assert a["spectral_radius"] < 1.0
+    # ISO 14839-3: zone A below 3, zone B 3-4; the built-in PID must be at least in zone B
+    assert max(a["sensitivity_peak"].values()) < 4.0
+    assert all(abs(st["final"] - 200.0) < 0.5 for st in a["step"].values())  # the integrator: no static error
+
+
+def test_gravity_bias_is_within_the_da_range():
+    from fmus.controller import design_pid
+
+    st = design_pid.static_figures(design_pid.stored_gains())
+    assert st["current_B_A"] == pytest.approx(0.80, abs=0.02)
+    assert st["current_A_A"] == pytest.approx(0.59, abs=0.02)
+    assert st["u_B_units"] < P["integrator_limit"]
