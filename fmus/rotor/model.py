@@ -38,6 +38,11 @@ Retainer (touchdown) bearings, at the two bearing planes and axially
     opposes the sliding velocity ``v = journal_radius Omega + (tangential velocity of the
     plane)``.  The friction torque does nothing to the spin: the speed is an input (the
     drive is taken as stiff).  The axial retainer acts the same way in 1-D, without friction.
+    The retainer surface does not rotate (a bushing, not a ball bearing with a free race), so
+    sustained contact at speed can develop friction-driven backward whirl (dry whip), the
+    known failure mode of touchdown bearings, with contact forces that grow without bound.
+    Once a bearing plane leaves the air gap x0 the model is meaningless: :meth:`step`
+    raises ``ValueError`` ("rotor hit the stator") instead of returning such a state.
 
 Start (parameter ``start_on_retainer``, default true)
     At rest on both retainer bearings: x = 0, beta = 0, each bearing plane at
@@ -344,6 +349,15 @@ class RotorModel:
         X[10] = th
         self.t = t + h
         self._publish(ux1, uy1)
+        lim = self.x0
+        for k in range(5, 9):
+            if not abs(self.y[k]) < lim:  # also catches NaN
+                raise ValueError(f"rotor hit the stator at t = {self.t!r} s: {OUTPUTS[k]} = {self.y[k]!r} m is "
+                                 f"beyond the air gap x0 = {lim!r} m (the retainer could not hold it; see the "
+                                 f"RotorModel docstring on backward whirl)")
+        if not abs(z) < self.x0a:
+            raise ValueError(f"rotor hit the thrust bearing at t = {self.t!r} s: g_z = {z!r} m is beyond "
+                             f"x0_axial = {self.x0a!r} m")
 
     # ---- outputs ------------------------------------------------------------------------
     def update_outputs(self, u) -> None:
