@@ -1,0 +1,28 @@
+"""The documentation lists the interface the FMUs really have."""
+from pathlib import Path
+
+from fmus.interfaces import SLAVES, markdown, rows
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_readme_lists_every_input_and_output_with_its_unit():
+    readme = (ROOT / "README.md").read_text()
+    for ident, slave in SLAVES.items():
+        for name, caus, kind, unit, _, _ in rows(slave):
+            if caus in ("input", "output"):
+                assert f"| `{name}` | {caus} | {kind} | {unit} |" in readme, (ident, name)
+
+
+def test_interfaces_doc_is_up_to_date():
+    doc = (ROOT / "docs" / "interfaces.md").read_text()
+    assert markdown() in doc, "docs/interfaces.md is stale: regenerate it with python -m fmus.interfaces"
+
+
+def test_readme_starts_with_the_two_commands_and_ci_runs_the_test_command():
+    readme = (ROOT / "README.md").read_text().splitlines()
+    blocks = [readme[i + 1] for i, line in enumerate(readme[:12]) if line.strip() == "```bash"]
+    assert len(blocks) == 2
+    assert blocks[0].endswith("amb run")
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert blocks[1] in ci
