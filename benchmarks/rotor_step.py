@@ -7,10 +7,10 @@ import time
 from fmus.rotor.model import RotorModel
 
 
-def main(n=20000):
+def main(n=5000):
     for label, params, speed in (("levitated, 0 rpm", dict(start_on_retainer=False), 0.0),
-                                 ("on the retainer, 30 krpm, unbalance",
-                                  dict(unbalance=1e-5), 3141.6)):
+                                 ("on the retainer, 30 krpm",
+                                  dict(), 3141.6)):
         m = RotorModel(params)
         u = m.default_inputs()
         u[10] = speed

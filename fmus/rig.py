@@ -116,6 +116,9 @@ def _rotor(set_name: str) -> list[Param]:
         Param("initial_vz", 0.0, "m/s", "ASSUMED", "initial axial velocity"),
         Param("initial_tilt_rate_x", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt beta"),
         Param("initial_tilt_rate_y", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt phi = -alpha"),
+        Param("retainer_slip", 1.0, "1", "ASSUMED: 1, a fixed bushing (the brief's model); 0 models a "
+              "ball-bearing retainer whose race has spun up to the journal surface speed",
+              "fraction of the journal surface speed journal_radius * speed that slides on the retainer"),
         Param("friction_velocity", 1e-3, "m/s", "ASSUMED: regularisation of Coulomb friction, small against "
               "the journal surface speed (0.01 m * 3142 rad/s = 31 m/s)",
               "sliding speed at which the retainer friction reaches tanh(1) = 76 % of mu N"),
@@ -150,8 +153,8 @@ PID_ORIGIN = "ASSUMED: tuned on the white-box model, see fmus/controller/design_
 
 # gains of the built-in decentralised PID (DSP units in and out), per axis group
 PID_GAINS = {
-    "radial": dict(kp=1.5, ki=150.0, kd=1.5e-3, fd=2000.0),
-    "axial": dict(kp=1.2, ki=60.0, kd=3e-3, fd=2000.0),
+    "radial": dict(kp=1.23, ki=108.0, kd=2.04e-3, fd=3000.0),
+    "axial": dict(kp=1.24, ki=276.0, kd=6.9e-3, fd=3000.0),
 }
 
 

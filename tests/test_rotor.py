@@ -425,3 +425,17 @@ def test_spinning_on_the_retainer_stays_in_the_gap_and_rattling_raises():
         for k, u in enumerate(_sequence(1000)):
             u[10] = 1.0 * k
             m.step(k * H, H, u)
+
+
+def test_spun_up_race_retainer_holds_the_spinning_rotor():
+    """retainer_slip = 0 (a ball-bearing race turning with the journal): at 30,000 rpm with the bias
+    currents on, the rotor rests at the bottom of the retainers, friction only damps the whirl."""
+    m = RotorModel(dict(retainer_slip=0.0))
+    u = inputs(speed=OMEGA_30K)
+    for k in range(10000):
+        m.step(k * H, H, u)
+    g = m.bearing_displacements()
+    assert abs(g[0]) < 1e-12 and abs(g[2]) < 1e-12
+    assert g[1] < -P["clearance"] and g[3] < -P["clearance"]
+    with pytest.raises(ParameterError, match="'retainer_slip'"):
+        RotorModel(dict(retainer_slip=1.5))

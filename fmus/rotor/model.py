@@ -35,12 +35,15 @@ Retainer (touchdown) bearings, at the two bearing planes and axially
     Radial clearance c; contact when ``r_k = sqrt(x_k^2 + y_k^2) > c``.  The normal force is
     ``N = k_c delta + d_c delta'`` (``delta = r_k - c``), applied only while it pushes
     (N > 0, no pull), along ``-e_r``; regularised Coulomb friction ``mu N tanh(v / v_f)``
-    opposes the sliding velocity ``v = journal_radius Omega + (tangential velocity of the
-    plane)``.  The friction torque does nothing to the spin: the speed is an input (the
+    opposes the sliding velocity ``v = retainer_slip journal_radius Omega + (tangential
+    velocity of the plane)`` (``retainer_slip`` 1: fixed bushing; 0: a ball-bearing race
+    turning with the journal).  The friction torque does nothing to the spin: the speed is an input (the
     drive is taken as stiff).  The axial retainer acts the same way in 1-D, without friction.
     The retainer surface does not rotate (a bushing, not a ball bearing with a free race), so
     sustained contact at speed can develop friction-driven backward whirl (dry whip), the
-    known failure mode of touchdown bearings, with contact forces that grow without bound.
+    known failure mode of touchdown bearings, with contact forces that grow without bound
+    (with retainer_slip = 1 and the bias currents on, even resting at 30,000 rpm ends so
+    within about a second; with the magnets off it rests stably on the retainer wall).
     Once a bearing plane leaves the air gap x0 the model is meaningless: :meth:`step`
     raises ``ValueError`` ("rotor hit the stator") instead of returning such a state.
 
@@ -109,6 +112,7 @@ class RotorModel:
         check(p["contact_damping"] >= 0, "contact_damping", ">= 0 N.s/m", p["contact_damping"])
         check(p["contact_friction"] >= 0, "contact_friction", ">= 0", p["contact_friction"])
         check(p["journal_radius"] >= 0, "journal_radius", ">= 0 m", p["journal_radius"])
+        check(0 <= p["retainer_slip"] <= 1, "retainer_slip", "in [0, 1]", p["retainer_slip"])
         check(p["friction_velocity"] > 0, "friction_velocity", "> 0 m/s", p["friction_velocity"])
         check(p["unbalance"] >= 0, "unbalance", ">= 0 kg.m", p["unbalance"])
         check(p["z_bearing_A"] != p["z_bearing_B"], "z_bearing_A", f"!= z_bearing_B = {p['z_bearing_B']!r} m",
@@ -126,6 +130,7 @@ class RotorModel:
         self.c, self.ca = p["clearance"], p["clearance_axial"]
         self.kc, self.dc = p["contact_stiffness"], p["contact_damping"]
         self.mu, self.R, self.vf = p["contact_friction"], p["journal_radius"], p["friction_velocity"]
+        self.slip = p["retainer_slip"]
         self.grav = p["gravity"]
         self.U = p["unbalance"]
         self.substeps = p["substeps"]
@@ -184,7 +189,7 @@ class RotorModel:
                         Ka * u[8] * u[8], Ka * u[9] * u[9],
                         om,  # speed Omega
                         self.Jz * om,  # polar angular momentum Jz Omega
-                        self.R * om,  # journal surface speed
+                        self.slip * self.R * om,  # journal surface speed that slides on the retainer
                         self.U * om * om,  # unbalance force amplitude
                         u[11], u[12], u[13], u[14], u[15])  # external forces
 
