@@ -1,0 +1,110 @@
+"""Recording (libcosim's observer) and atomic writing of results.
+
+The :class:`Recorder` keeps one row per recorded communication point in a numpy
+array allocated before the run: column ``time``, then every Real output of every
+instance (``<instance>.<variable>``), then every scenario-driven input.  Outputs are
+recorded at the time they belong to: the values read after the step from ``t_k`` to
+``t_k + h`` are recorded under ``t_k + h``; the first row holds the initial outputs at
+``t0``.  A driven input is recorded with the value it holds from that time on.
+
+Files are written atomically: to a temporary file in the same folder, then renamed
+over the target with :func:`os.replace`, so a reader never sees half a file and an
+interrupted run leaves no partial result.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+class Result:
+    """Recorded columns; ``result["rotor.d_xA"]`` is a numpy array, ``result.time`` the times."""
+
+    def __init__(self, columns: list[str], data: np.ndarray):
+        self.columns = list(columns)
+        self.data = data
+        self._index = {c: i for i, c in enumerate(self.columns)}
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.data[:, 0]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, self._index[name]]
+        except KeyError:
+            raise KeyError(f"no recorded column {name!r}; columns: {', '.join(self.columns[:8])}, ...") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._index
+
+    def __len__(self):
+        return self.data.shape[0]
+
+    def csv_text(self) -> str:
+        buf = io.StringIO()
+        buf.write(",".join(self.columns) + "\n")
+        np.savetxt(buf, self.data, delimiter=",", fmt="%.10g")
+        return buf.getvalue()
+
+
+class Recorder:
+    """Record every ``decimation``-th communication point (and always the first and the last)."""
+
+    def __init__(self, decimation: int = 1):
+        if not isinstance(decimation, int) or decimation < 1:
+            raise ValueError(f"decimation must be an integer >= 1, got {decimation!r}")
+        self.decimation = decimation
+        self.data = None
+        self.columns = None
+        self.rows = 0
+
+    def start(self, columns: list[str], n_steps: int) -> None:
+        n = n_steps // self.decimation + 1 + (1 if n_steps % self.decimation else 0)
+        self.columns = ["time"] + list(columns)
+        self.data = np.empty((n, len(self.columns)))
+        self.rows = 0
+
+    def wants(self, k: int, n_steps: int) -> bool:
+        """True when the point after step ``k`` (time t0 + (k+1) h) is recorded."""
+        return (k + 1) % self.decimation == 0 or k + 1 == n_steps
+
+    def result(self) -> Result:
+        return Result(self.columns, self.data[: self.rows])
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and :func:`os.replace`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def write_json(path, obj) -> Path:
+    return write_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"cannot write {type(o).__name__} to JSON")
