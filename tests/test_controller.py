@@ -322,13 +322,16 @@ def fmu_path(tmp_path_factory):
     return build_fmu("controller", tmp_path_factory.mktemp("controller_fmu"))
 
 
+_FATAL = []  # instances that reported fmi2Fatal, kept referenced until the process ends
+
+
 def _open(fmu_path, params=None, t0=0.0):
     f = OpenFMU(fmu_path)
     f.fmu.setupExperiment(startTime=t0)
     f.fmu.enterInitializationMode()
     for name, value in (params or {}).items():
         if f.vars[name].type == "String":
-            f.fmu.setString([f.vr[name]], [value.encode() if isinstance(value, str) else value])
+            f.fmu.setString([f.vr[name]], [value])
         else:
             f.set(name, value)
     return f
@@ -413,7 +416,10 @@ def test_fmu_initialisation_fails_with_a_message_naming_the_parameter(fmu_path, 
             f.fmu.exitInitializationMode()
         assert any(fragment in m for m in f.errors()), f.messages
     finally:
-        f.close()
+        # the instance is left alone after fmi2Fatal: pythonfmu 0.7.0 crashes the process later (in the
+        # garbage collector) when a fatal instance is freed or terminated
+        f.keep_alive = True
+        _FATAL.append(f)
 
 
 # ---- the design model: the built-in PID stabilises the linear closed loop ----------------------

@@ -158,8 +158,12 @@ def analyse(gains: dict, set_name="A", rpm=0.0, n_delay=1, Ts=1e-4, n_freq=800):
     return out
 
 
-def step_figures(cl, Ts, amplitude=200.0, n=400):
-    """200-unit reference step (24.4 um) on each axis: rise, settling, overshoot, coupling."""
+def step_figures(cl, Ts, amplitude=200.0, n=1500):
+    """200-unit reference step (24.4 um) on each axis: rise, settling, overshoot, coupling.
+
+    The integrator makes the final value the reference; the figures are relative to it,
+    ``final`` is the value at the end of the simulated ``n`` samples.
+    """
     Acl, Bcl, Ccl, Dcl = (np.asarray(X) for X in (cl.A, cl.B, cl.C, cl.D))
     res = {}
     for j, axis in enumerate(AXES):
@@ -171,14 +175,14 @@ def step_figures(cl, Ts, amplitude=200.0, n=400):
             y[k] = Ccl @ x + Dcl @ r
             x = Acl @ x + Bcl @ r
         s = y[:, j]
-        final = s[-1]
+        final = amplitude
         t = Ts * np.arange(n)
         i10 = np.argmax(s >= 0.1 * final)
         i90 = np.argmax(s >= 0.9 * final)
         outside = np.nonzero(np.abs(s - final) > 0.02 * abs(final))[0]
         settle = t[outside[-1] + 1] if len(outside) else 0.0
         others = np.delete(y[:, :5], j, axis=1)
-        res[axis] = {"final": float(final), "rise_s": float(t[i90] - t[i10]), "settling_2pct_s": float(settle),
+        res[axis] = {"final": float(s[-1]), "rise_s": float(t[i90] - t[i10]), "settling_2pct_s": float(settle),
                      "overshoot_pct": float(100 * (s.max() - final) / final),
                      "max_coupling_units": float(np.abs(others).max()),
                      "peak_u_units": float(np.abs(y[:, 5 + j]).max())}

@@ -342,7 +342,7 @@ class ControllerModel:
 
     def sample(self, inputs) -> list:
         """u_k (D/A values) from the inputs (INPUTS order) at a sample instant; advances the state."""
-        e = [inputs[N + j] - inputs[j] for j in range(N)]
+        e = [float(inputs[N + j] - inputs[j]) for j in range(N)]
         v = self._compute(e)
         out = []
         for j in range(N):
