@@ -18,7 +18,10 @@ Model classes follow one protocol::
 from __future__ import annotations
 
 import copy
+import ctypes
+import functools
 import math
+import traceback
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement
 
@@ -85,6 +88,18 @@ def check_finite(params: dict, names) -> None:
         v = params[n]
         if isinstance(v, float) and not math.isfinite(v):
             raise ParameterError(f"parameter '{n}' must be a finite number, got {v!r}")
+
+
+def _fmi_entry(method):
+    """Wrap a method that the pythonfmu C++ layer calls, see :meth:`AmbSlave._fail`."""
+    @functools.wraps(method)
+    def entry(self, *args):
+        try:
+            return method(self, *args)
+        except BaseException as e:
+            self._fail(e)
+            raise
+    return entry
 
 
 class AmbSlave(Fmi2Slave):
@@ -160,9 +175,7 @@ class AmbSlave(Fmi2Slave):
 
         def setter(value):
             if value != value or value in (math.inf, -math.inf):
-                msg = f"input '{name}' must be a finite number, got {value!r}"
-                self.log(msg, Fmi2Status.error)
-                raise ValueError(msg)
+                raise ValueError(f"input '{name}' must be a finite number, got {value!r}")
             u[i] = value
         return setter
 
@@ -176,25 +189,74 @@ class AmbSlave(Fmi2Slave):
         try:
             return [g[vr]() for vr in vrs]
         except KeyError as e:
-            raise TypeError(f"no Real variable with valueReference={e.args[0]}") from None
+            err = TypeError(f"no Real variable with valueReference={e.args[0]}")
+            self._fail(err)
+            raise err from None
+        except BaseException as e:
+            self._fail(e)
+            raise
 
     def set_real(self, vrs, values):
         s = self._real_set
-        for vr, value in zip(vrs, values):
+        try:
+            for vr, value in zip(vrs, values):
+                s[vr](value)
+        except KeyError:
+            err = TypeError(f"no settable Real variable with valueReference={vr}")
+            self._fail(err)
+            raise err from None
+        except BaseException as e:
+            self._fail(e)
+            raise
+
+    get_integer = _fmi_entry(Fmi2Slave.get_integer)
+    get_boolean = _fmi_entry(Fmi2Slave.get_boolean)
+    get_string = _fmi_entry(Fmi2Slave.get_string)
+    set_integer = _fmi_entry(Fmi2Slave.set_integer)
+    set_boolean = _fmi_entry(Fmi2Slave.set_boolean)
+    set_string = _fmi_entry(Fmi2Slave.set_string)
+
+    # ---- errors -------------------------------------------------------------------------------
+    def _fail(self, exc: BaseException) -> None:
+        """Log why a call fails, and keep pythonfmu's reference counts balanced.
+
+        pythonfmu 0.7 turns every Python exception into fmi2Fatal and, on the way, releases
+        its references to the slave class, the slave and the log queue, which it releases
+        again in fmi2FreeInstance.  One reference taken here per failing call balances that,
+        so a failed instance can be freed without corrupting the interpreter.  The message
+        logged here (fmi2Error) is what the importer sees: it names the parameter or input.
+        """
+        if not getattr(exc, "_amb_logged", False):
+            if isinstance(exc, (ValueError, TypeError)):
+                msg = f"{self.instance_name}: {exc}"
+            else:
+                msg = (f"{self.instance_name}: internal error {type(exc).__name__}: {exc}\n"
+                       + "".join(traceback.format_exception(exc)))
+            self.log(msg, Fmi2Status.error)
             try:
-                setter = s[vr]
-            except KeyError:
-                raise TypeError(f"no settable Real variable with valueReference={vr}") from None
-            setter(value)
+                exc._amb_logged = True
+            except AttributeError:
+                pass
+        for obj in (type(self), self, self.log_queue):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
 
     # ---- life cycle -----------------------------------------------------------------------
+    @_fmi_entry
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        pass
+
+    @_fmi_entry
+    def enter_initialization_mode(self):
+        pass
+
+    @_fmi_entry
     def exit_initialization_mode(self):
-        try:
-            self.build_model()
-        except ValueError as e:
-            self.log(f"{self.instance_name}: {e}", Fmi2Status.error)
-            raise
+        self.build_model()
         self._initialized = True
+
+    @_fmi_entry
+    def terminate(self):
+        pass
 
     def build_model(self):
         """(Re)build the model from the current parameters; raises ParameterError."""
@@ -204,16 +266,18 @@ class AmbSlave(Fmi2Slave):
     def do_step(self, current_time, step_size):
         try:
             self.model.step(current_time, step_size, self.u)
-        except ValueError as e:
-            self.log(f"{self.instance_name}: {e}", Fmi2Status.error)
+        except BaseException as e:
+            self._fail(e)
             raise
         return True
 
     # ---- FMU state: parameters, inputs and every internal state of the model ----------------
+    @_fmi_entry
     def _get_fmu_state(self):
         return {"par": dict(self.par), "u": list(self.u), "initialized": self._initialized,
                 "model": copy.deepcopy(self.model.get_state())}
 
+    @_fmi_entry
     def _set_fmu_state(self, state):
         self.par.update(state["par"])
         self.u[:] = state["u"]

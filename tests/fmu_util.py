@@ -56,7 +56,7 @@ class OpenFMU:
         elif kind == "Boolean":
             self.fmu.setBoolean(vr, [bool(value)])
         else:
-            self.fmu.setString(vr, [str(value).encode() if isinstance(value, str) else value])
+            self.fmu.setString(vr, [str(value)])
 
     def set_reals(self, names, values):
         self.fmu.setReal([self.vr[n] for n in names], [float(v) for v in values])

@@ -138,18 +138,32 @@ def test_nan_input_is_refused_with_its_name(fmu_paths, name, inp):
 
 
 def test_many_instances_in_one_process_and_a_clean_exit(fmu_paths):
-    """Sweeps and tests create many instances per process; the interpreter must exit cleanly."""
+    """Sweeps and tests create many instances per process, some of which fail (a bad
+    parameter, a NaN input); the interpreter must keep working and exit cleanly."""
     code = f"""
+import gc
 from fmpy import read_model_description, extract
 from fmpy.fmi2 import FMU2Slave
 p = {str(fmu_paths['amplifier'])!r}
 md = read_model_description(p); d = extract(p)
-for k in range(25):
+vr = {{v.name: v.valueReference for v in md.modelVariables}}
+failed = 0
+for k in range(30):
     f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier='Amplifier', instanceName=f'x{{k}}')
-    f.instantiate(); f.setupExperiment(startTime=0); f.enterInitializationMode(); f.exitInitializationMode()
-    f.doStep(0.0, 1e-4); f.terminate(); f.freeInstance()
-print('done')
+    f.instantiate(); f.setupExperiment(startTime=0); f.enterInitializationMode()
+    try:
+        if k % 3 == 1:
+            f.setReal([vr['inductance']], [-1.0])
+        f.exitInitializationMode()
+        if k % 3 == 2:
+            f.setReal([vr['u_xA']], [float('nan')])
+        f.doStep(0.0, 1e-4); f.terminate()
+    except Exception:
+        failed += 1
+    f.freeInstance()
+    gc.collect()
+print('done', failed)
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, (out.returncode, out.stderr[-2000:])
-    assert out.stdout.strip().endswith("done")
+    assert out.stdout.strip().endswith("done 20")
