@@ -74,10 +74,13 @@ def test_pid_coefficients_are_the_stated_tustin_terms():
 def test_integrator_holds_a_static_load_and_is_clamped():
     m = ControllerModel({"delay_samples": 0})
     # constant error: the integrator ramps at ki per second and stops at integrator_limit
-    out = run(m, [inputs(r=(1, 1, 1, 1, 1))] * 20)
-    g = P["ki_radial"] * TS
-    assert out[-1, 0] == math.floor(P["kp_radial"] + g * 19.5 + 0.5 + sum(
-        P["kd_radial"] * 0 for _ in ())) or abs(out[-1, 0] - (P["kp_radial"] + g * 19.5)) <= 0.5 + 1e-9
+    e = 100.0
+    out = run(m, [inputs(r=(e,) * 5)] * 20)
+    c, wd = 2 / TS, 2 * math.pi * P["fd_radial"]
+    a, b = (c - wd) / (c + wd), P["kd_radial"] * wd * c / (c + wd)
+    # Tustin integrator after 20 samples: ki Ts/2 (1 + 2*19) e; derivative filter b a^19 e
+    expected = P["kp_radial"] * e + P["ki_radial"] * TS * 19.5 * e + b * a ** 19 * e
+    assert out[-1, 0] == math.floor(expected + 0.5)
     m = ControllerModel({"delay_samples": 0, "integrator_limit": 10.0})
     x = run(m, [inputs(r=(5, 0, 0, 0, 0))] * 20000)
     assert m.x[0] == pytest.approx(10.0, abs=0)
