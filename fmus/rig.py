@@ -116,8 +116,9 @@ def _rotor(set_name: str) -> list[Param]:
         Param("initial_vz", 0.0, "m/s", "ASSUMED", "initial axial velocity"),
         Param("initial_tilt_rate_x", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt beta"),
         Param("initial_tilt_rate_y", 0.0, "rad/s", "ASSUMED", "initial rate of the tilt phi = -alpha"),
-        Param("retainer_slip", 1.0, "1", "ASSUMED: 1, a fixed bushing (the whole journal speed slides); "
-              "0 models a ball-bearing retainer whose race has spun up to the journal surface speed",
+        Param("retainer_slip", 0.0, "1", "ASSUMED: 0, a ball-bearing retainer whose inner race has spun up "
+              "to the journal surface speed (the usual AMB touchdown bearing); 1, a fixed bushing: the whole "
+              "journal speed slides, which drives backward whirl at speed",
               "fraction of the journal surface speed journal_radius * speed that slides on the retainer"),
         Param("friction_velocity", 1e-3, "m/s", "ASSUMED: regularisation of Coulomb friction, small against "
               "the journal surface speed (0.01 m * 3142 rad/s = 31 m/s)",

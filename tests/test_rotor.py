@@ -236,8 +236,9 @@ def test_rotor_starts_resting_on_its_retainers():
 
 def test_retainer_pushes_but_never_pulls_and_friction_opposes_sliding():
     """A plane moving out of contact feels no force (no pull, damping included); a spinning journal
-    in contact is dragged along its surface velocity direction by friction mu N (regularised)."""
-    m = RotorModel(dict(gravity=0.0, start_on_retainer=False))
+    in contact is dragged along its surface velocity direction by friction mu N (regularised;
+    fixed bushing, retainer_slip = 1)."""
+    m = RotorModel(dict(gravity=0.0, start_on_retainer=False, retainer_slip=1.0))
     c, kc, dc, mu = P["clearance"], P["contact_stiffness"], P["contact_damping"], P["contact_friction"]
     zA = P["z_bearing_A"]
     # plane A at (0, -(c + 1 um)) by a pure tilt, moving up fast: damping would pull, the force is 0
@@ -410,17 +411,18 @@ def test_fmu_nan_input_is_refused_naming_it(fmu_paths):
 
 
 def test_spinning_on_the_retainer_stays_in_the_gap_and_rattling_raises():
-    """Resting on the retainers at 30,000 rpm the rotor climbs the retainer wall by friction and stays
-    there; open-loop rattling at speed develops backward whirl, and the model refuses to leave the
-    air gap x0 (ValueError naming the displacement) instead of returning a meaningless state."""
-    m = RotorModel()
+    """With a fixed bushing (retainer_slip = 1): resting on the retainers at 30,000 rpm the rotor climbs
+    the retainer wall by friction and stays there; open-loop rattling at speed develops backward whirl,
+    and the model refuses to leave the air gap x0 (ValueError naming the displacement) instead of
+    returning a meaningless state."""
+    m = RotorModel(dict(retainer_slip=1.0))
     u = inputs(speed=OMEGA_30K)
     for k in range(2000):
         m.step(k * H, H, u)
     g = m.bearing_displacements()
     assert out(m, "touchdown") == 1.0
     assert max(math.hypot(g[0], g[1]), math.hypot(g[2], g[3])) < P["clearance"] + 5e-6
-    m = RotorModel()
+    m = RotorModel(dict(retainer_slip=1.0))
     with pytest.raises(ValueError, match="hit the stator"):
         for k, u in enumerate(_sequence(1000)):
             u[10] = 1.0 * k
@@ -428,9 +430,9 @@ def test_spinning_on_the_retainer_stays_in_the_gap_and_rattling_raises():
 
 
 def test_spun_up_race_retainer_holds_the_spinning_rotor():
-    """retainer_slip = 0 (a ball-bearing race turning with the journal): at 30,000 rpm with the bias
-    currents on, the rotor rests at the bottom of the retainers, friction only damps the whirl."""
-    m = RotorModel(dict(retainer_slip=0.0))
+    """retainer_slip = 0, the default (a ball-bearing race turning with the journal): at 30,000 rpm
+    with the bias currents on, the rotor rests at the bottom of the retainers, friction only damps."""
+    m = RotorModel()
     u = inputs(speed=OMEGA_30K)
     for k in range(10000):
         m.step(k * H, H, u)
