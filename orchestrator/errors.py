@@ -31,5 +31,5 @@ class SimulationError(RuntimeError):
         where = f" at t = {time:.6g} s" if time is not None else ""
         msg = f"{instance}: {call} failed{where}"
         if self.log:
-            msg += ": " + " | ".join(self.log[-3:])
+            msg += ": " + " | ".join(" ".join(m.split()) for m in self.log[-3:])
         super().__init__(msg)

@@ -53,6 +53,7 @@ class {ident}(Fmi2Slave):
 
 _COUNTER = '''
 from pythonfmu import Fmi2Slave, Fmi2Causality, Real
+from pythonfmu.enums import Fmi2Status
 
 
 class {ident}(Fmi2Slave):
@@ -73,7 +74,7 @@ class {ident}(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_at:
-            self.log("refusing to step past fail_at", 3)
+            self.log("refusing to step past fail_at", Fmi2Status.error)
             raise RuntimeError("test failure")
         self.steps += 1
         self.last_h = step_size
