@@ -325,9 +325,6 @@ def fmu_path(tmp_path_factory):
     return build_fmu("controller", tmp_path_factory.mktemp("controller_fmu"))
 
 
-_FATAL = []  # instances that reported fmi2Fatal, kept referenced until the process ends
-
-
 def _open(fmu_path, params=None, t0=0.0):
     f = OpenFMU(fmu_path)
     f.fmu.setupExperiment(startTime=t0)
@@ -419,10 +416,8 @@ def test_fmu_initialisation_fails_with_a_message_naming_the_parameter(fmu_path, 
             f.fmu.exitInitializationMode()
         assert any(fragment in m for m in f.errors()), f.messages
     finally:
-        # the instance is left alone after fmi2Fatal: pythonfmu 0.7.0 crashes the process later (in the
-        # garbage collector) when a fatal instance is freed or terminated
-        f.keep_alive = True
-        _FATAL.append(f)
+        # a failed instance is freed like any other (fmus/_fmi.py balances pythonfmu's references)
+        f.fmu.freeInstance()
 
 
 # ---- the design model: the built-in PID stabilises the linear closed loop ----------------------
