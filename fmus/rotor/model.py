@@ -36,16 +36,17 @@ Retainer (touchdown) bearings, at the two bearing planes and axially
     ``N = k_c delta + d_c delta'`` (``delta = r_k - c``), applied only while it pushes
     (N > 0, no pull), along ``-e_r``; regularised Coulomb friction ``mu N tanh(v / v_f)``
     opposes the sliding velocity ``v = retainer_slip journal_radius Omega + (tangential
-    velocity of the plane)`` (``retainer_slip`` 1: fixed bushing; 0: a ball-bearing race
-    turning with the journal).  The friction torque does nothing to the spin: the speed is an input (the
-    drive is taken as stiff).  The axial retainer acts the same way in 1-D, without friction.
-    The retainer surface does not rotate (a bushing, not a ball bearing with a free race), so
-    sustained contact at speed can develop friction-driven backward whirl (dry whip), the
-    known failure mode of touchdown bearings, with contact forces that grow without bound
-    (with retainer_slip = 1 and the bias currents on, even resting at 30,000 rpm ends so
-    within about a second; with the magnets off it rests stably on the retainer wall).
-    Once a bearing plane leaves the air gap x0 the model is meaningless: :meth:`step`
-    raises ``ValueError`` ("rotor hit the stator") instead of returning such a state.
+    velocity of the plane)``.  ``retainer_slip`` = 0 (default) is a ball-bearing retainer whose
+    inner race has spun up to the journal surface speed, so only the whirl velocity slides;
+    1 is a fixed bushing, where the whole journal surface speed slides.  The friction torque
+    does nothing to the spin: the speed is an input (the drive is taken as stiff).  The axial
+    retainer acts the same way in 1-D, without friction.  With a fixed bushing, sustained
+    contact at speed develops friction-driven backward whirl (dry whip), the known failure
+    mode of touchdown bearings, with contact forces that grow without bound (with the bias
+    currents on, even resting at 30,000 rpm ends so within about a second).  Simplified: the
+    race has no inertia of its own (it is either spun up or fixed).  Once a bearing plane
+    leaves the air gap x0 the model is meaningless: :meth:`step` raises ``ValueError``
+    ("rotor hit the stator") instead of returning such a state.
 
 Start (parameter ``start_on_retainer``, default true)
     At rest on both retainer bearings: x = 0, beta = 0, each bearing plane at
