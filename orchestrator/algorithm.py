@@ -19,25 +19,34 @@ Jacobi (:class:`Jacobi`)
     communication point, and a direct-feedthrough output read after a step reflects
     the input that was held during that step.
 
-Loop delay (default system, ``h = Ts``, controller ``delay_samples = 1``)
+Loop delay (default system, ``h = Ts``, controller ``delay_samples = D = 1``)
     Count from the A/D conversion of the displacement ``d(t_m)`` to the first step over
-    which the amplifiers drive the currents towards the new control value.
+    which the amplifiers drive the coil currents towards the control value computed
+    from it (the D/A update).  The rig's DSP needs 1 sample (computation delay).
 
-    * Gauss-Seidel with order rotor, amplifier, controller: the rotor's ``d(t_m)``
-      reaches the amplifier's A/D and the controller in the same base step (forward
-      connections), the controller's output computed from it is published one sample
-      later (its own one-sample computation delay) and drives the amplifier over
-      ``[t_{m+1}, t_{m+2}]``: **1 sample**, exactly the DSP's computation delay.  The
-      master adds none.  (Order controller, rotor, amplifier gives the same count.)
-    * Jacobi: the two forward connections of the sensing path (rotor -> amplifier.d and
-      amplifier.s -> controller) each carry the previous point's value: the controller
-      sees ``d(t_m)`` at ``t_{m+1}``, its output drives the amplifier from ``t_{m+3}``:
-      **3 samples**, 2 more than Gauss-Seidel (200 us at 10 kHz, 11 degrees of phase at
-      150 Hz).  A Jacobi run equals a Gauss-Seidel run with ``delay_samples = 3`` and the
-      reference/excitation applied 2 samples earlier (shown by a test).
+    * Gauss-Seidel, default order controller, rotor, amplifier: in base step ``m`` the
+      controller samples ``s(t_m) = A/D(d(t_m))`` (published by the amplifier in step
+      ``m - 1``, after the rotor gave it ``d(t_m)``) together with ``r(t_m)`` and
+      ``e(t_m)``; its output after step ``m + D - 1`` is the value computed from that
+      sample, and the amplifier, stepped after it, holds it over ``[t_{m+D}, t_{m+D+1}]``:
+      **D = 1 sample**, the DSP's own delay.  The master adds none.
+    * Gauss-Seidel, order rotor, amplifier, controller: the controller's step from
+      ``t_m`` receives ``s(t_{m+1})``, so the delay from the A/D is again **1 sample**,
+      but the sample pairs ``s(t_{m+1})`` with ``r(t_m)``: a driven reference acts one
+      step later than with the default order (a test shows the runs are equal with the
+      reference applied one step earlier).  The default order keeps every sample of the
+      controller at one instant, as on the board.
+    * Jacobi: every connection carries the value of the previous communication point and
+      a direct-feedthrough output read after a step reflects the input held during it,
+      so the controller's sample at ``t_m`` holds ``A/D(d(t_{m-1}))`` and the amplifier
+      takes the controller's output one step late: **D + 2 = 3 samples** (200 us at
+      10 kHz, 11 degrees of phase at 150 Hz), and ``r(t_m)`` acts after ``D + 1`` steps.
+      A Jacobi run with ``delay_samples = 1`` equals a Gauss-Seidel run (default order)
+      with ``delay_samples = 3`` and the reference applied one step earlier (test).
 
-    In general: Jacobi adds one communication step for every connection that goes
-    forward in the Gauss-Seidel order along the loop.
+    In general Jacobi adds one communication step for every connection that goes forward
+    in the Gauss-Seidel order along the loop (here rotor -> amplifier.d and
+    controller -> amplifier.u).
 
 Initialisation
     Parameters, start values and the driven inputs' values at ``t0`` are set before
@@ -64,7 +73,7 @@ _TICK = 256  # base steps between looks at the wall clock (progress)
 
 @dataclass(frozen=True)
 class GaussSeidel:
-    """Sequential stepping in ``order`` (default: the system's order, rotor, amplifier, controller)."""
+    """Sequential stepping in ``order`` (default: the system's order; for the rig controller, rotor, amplifier)."""
 
     order: tuple | None = None
     name = "gauss-seidel"

@@ -139,8 +139,8 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=float, default=1e-4, metavar="S",
                    help="communication step in s; must be the controller's Ts or Ts/n (default: %(default)g)")
     r.add_argument("--algorithm", default="gauss-seidel", choices=["gauss-seidel", "jacobi"],
-                   help="master algorithm (default: %(default)s, order rotor, amplifier, controller; "
-                        "jacobi adds 2 samples of loop delay)")
+                   help="master algorithm (default: %(default)s, order controller, rotor, amplifier: 1 sample "
+                        "from A/D to D/A; jacobi: 3 samples)")
     r.add_argument("--controller", metavar="FILE",
                    help="state-space controller file for the built-in controller FMU (its controller_file)")
     r.add_argument("--fmu", action="append", metavar="INSTANCE=PATH",
@@ -165,7 +165,10 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = make_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, or a usage error (message already printed)
+        return e.code if isinstance(e.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -84,6 +84,11 @@ def prepare(opts: Options) -> Prepared:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out} exists and is not a folder")
     algo = make_algorithm(opts.algorithm)
+    if not opts.system:
+        unknown = set(opts.fmu) - set(DEFAULT_ORDER)
+        if unknown:
+            raise ConfigError(f"--fmu {sorted(unknown)[0]}=...: no instance {sorted(unknown)[0]!r}; "
+                              f"instances: {', '.join(DEFAULT_ORDER)}")
     for inst, path in opts.fmu.items():
         if not Path(path).exists():
             raise ConfigError(f"--fmu {inst}={path}: FMU file {path} does not exist")
@@ -92,7 +97,6 @@ def prepare(opts: Options) -> Prepared:
 
     step = opts.step
     if opts.system:
-        needed = list(DEFAULT_ORDER)  # a system file may name any built-in FMU
         sys_text = Path(opts.system).read_text() if Path(opts.system).is_file() else None
         if sys_text is None:
             raise ConfigError(f"--system {opts.system}: no such file")
@@ -105,10 +109,6 @@ def prepare(opts: Options) -> Prepared:
             algo = make_algorithm(file_opts["algorithm"])
     else:
         needed = [n for n in DEFAULT_ORDER if n not in opts.fmu]
-        unknown = set(opts.fmu) - set(DEFAULT_ORDER)
-        if unknown:
-            raise ConfigError(f"--fmu {sorted(unknown)[0]}=...: no instance {sorted(unknown)[0]!r}; "
-                              f"instances: {', '.join(DEFAULT_ORDER)}")
         builtin = _builtin_fmus(opts, needed)
         system = default_system({**builtin, **opts.fmu})
 

@@ -23,7 +23,9 @@ from .slave import Slave
 
 AXES = ("xA", "yA", "xB", "yB", "z")
 RADIAL_AXES = AXES[:4]
-DEFAULT_ORDER = ("rotor", "amplifier", "controller")
+# Gauss-Seidel order of the rig: the controller samples s, r and e of the same instant t_k
+# (see orchestrator.algorithm for the loop delay of each order)
+DEFAULT_ORDER = ("controller", "rotor", "amplifier")
 BUILTIN_FMUS = {"rotor": "Rotor", "amplifier": "Amplifier", "controller": "Controller"}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -256,10 +258,12 @@ class System:
         slave = self.slaves[inst]
         info = slave.variables.get(var)
         if info is None or info.causality not in ("parameter", "input"):
-            kind = f"is a {info.causality}" if info is not None else "does not exist"
-            raise ConfigError(f"{inst}: '{var}' {kind} in FMU {slave.path} (expected a parameter or an input)"
-                              f"{_close(var, slave.parameters + slave.inputs) if info is None else ''}; "
-                              f"its parameters are {_listing(slave.parameters, 40)}")
+            if info is None:
+                raise ConfigError(f"{inst}: unknown parameter '{var}' in FMU {slave.path}"
+                                  f"{_close(var, slave.parameters + slave.inputs)}; "
+                                  f"its parameters are {_listing(slave.parameters, 40)}")
+            raise ConfigError(f"{inst}: '{var}' is a {info.causality} of FMU {slave.path} "
+                              f"(expected a parameter or an input)")
         if info.variability == "constant":
             raise ConfigError(f"{inst}: '{var}' is a constant and cannot be set")
         self.values[inst][var] = parse_value(info, value, inst)

@@ -1,0 +1,246 @@
+"""Acceptance tests of ``amb run`` and the full five-axis loop (rotor, amplifier, controller FMUs).
+
+Simulated durations are short (0.1-0.3 s at 1e-4 s); the FMUs are built once into a cache
+folder shared by the test modules (rebuilt only when the sources change).
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.algorithm import Execution, algorithm
+from orchestrator.cli import main
+from orchestrator.signals import Manipulator, Step
+from orchestrator.system import default_system
+from orchestrator.testing import rename_fmu
+
+UM = 1e6
+
+
+def _cache() -> Path:
+    return Path(tempfile.gettempdir()) / f"amb-test-fmus-{os.getuid()}"
+
+
+@pytest.fixture(scope="module")
+def fmu_dir():
+    from fmus.build import ensure_built
+
+    d = _cache() / "A"
+    ensure_built(d, "A")
+    return d
+
+
+@pytest.fixture(scope="module")
+def paths(fmu_dir):
+    return {n: fmu_dir / f"{n.capitalize()}.fmu" for n in ("rotor", "amplifier", "controller")}
+
+
+def run(argv, fmu_dir, out):
+    return main(["run", *argv, "--out", str(out), "--fmu-dir", str(fmu_dir), "--quiet"])
+
+
+def summary(out):
+    return json.loads((Path(out) / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def default_run(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("default")
+    rc = run([], fmu_dir, out)
+    return rc, out
+
+
+# 1 ------------------------------------------------------------------------------------------
+def test_default_run_lifts_off_and_settles_the_xA_step(default_run, capsys):
+    rc, out = default_run
+    assert rc == 0
+    s = summary(out)
+    m = s["metrics"]
+    assert s["scenario"] == "default" and s["parameters"] == {}
+    assert m["touchdowns_after_liftoff"] == 0
+    assert m["liftoff_time_s"] is not None and m["liftoff_time_s"] < 0.05
+    assert abs(m["steady_state_error_um"]) < 0.5
+    assert m["settling_time_s"] is not None and m["settling_time_s"] < 0.1
+    assert 0 < m["rise_time_s"] < 0.02
+    for k in ("overshoot_pct", "peak_coupling_um", "peak_inplane_coupling_um", "max_coil_current_A"):
+        assert m[k] is not None
+    for f in ("results.csv", "summary.json", "displacements.png", "currents.png", "control.png"):
+        assert (out / f).stat().st_size > 0, f
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary files left
+
+
+def test_results_csv_columns_and_initial_row(default_run):
+    _, out = default_run
+    with open(out / "results.csv") as f:
+        header = f.readline().strip().split(",")
+    assert header[0] == "time"
+    for c in ("rotor.d_xA", "rotor.g_yB", "rotor.touchdown", "amplifier.i_xA_p", "amplifier.s_z",
+              "controller.u_xA", "controller.r_xA"):
+        assert c in header
+    data = np.loadtxt(out / "results.csv", delimiter=",", skiprows=1)
+    col = {c: i for i, c in enumerate(header)}
+    assert data[0, 0] == 0.0 and data[-1, 0] == pytest.approx(0.3, abs=1e-12)
+    assert np.diff(data[:, 0]) == pytest.approx(np.full(data.shape[0] - 1, 1e-4), rel=1e-6)
+    # t0 row: the rotor rests on the retainers (about -100 um at the sensors), coils at the bias current
+    assert data[0, col["rotor.d_yA"]] * UM < -90
+    assert data[0, col["amplifier.i_xA_p"]] == pytest.approx(2.4)
+    assert data[0, col["rotor.touchdown"]] == 1
+    # the A/D value at t0 is already the feedthrough of d at t0
+    assert data[0, col["amplifier.s_yA"]] == round(data[0, col["rotor.d_yA"]] / 122e-9)
+
+
+# 2 ------------------------------------------------------------------------------------------
+def test_gyroscopic_coupling_grows_with_speed(default_run, fmu_dir, tmp_path):
+    """Thesis 4.3: the x-y coupling of a step response is larger at 30,000 rpm than at 0 rpm."""
+    _, out0 = default_run
+    assert run(["step", "--speed", "30000"], fmu_dir, tmp_path) == 0
+    s = summary(tmp_path)
+    c0 = summary(out0)["metrics"]["peak_coupling_um"]
+    c30 = s["metrics"]["peak_coupling_um"]
+    assert s["parameters"] == {"speed": 30000.0}
+    assert c30 > 2 * c0, (c0, c30)
+    assert s["metrics"]["touchdowns_after_liftoff"] == 0
+    assert abs(s["metrics"]["steady_state_error_um"]) < 0.5
+
+
+# 3 ------------------------------------------------------------------------------------------
+def _centred(paths, algo, delay, t_step, speed_rpm=30000.0, duration=0.08):
+    """Rotor at the centre without gravity (nothing moves before the step), spinning, step on xA."""
+    s = default_system(paths)
+    s.set("rotor.start_on_retainer", "false")
+    s.set("rotor.gravity", "0")
+    s.set("controller.delay_samples", str(delay))
+    ex = Execution(s, 1e-4, algorithm=algorithm(algo))
+    ex.add_manipulator(Manipulator("rotor.speed", speed_rpm * np.pi / 30, "rad/s"))
+    ex.add_manipulator(Manipulator("controller.r_xA", Step(t_step, 200.0), "DSP"))
+    return ex.run(duration)
+
+
+def test_jacobi_adds_two_samples_of_loop_delay(paths):
+    """Jacobi with delay_samples = 1 is Gauss-Seidel with delay_samples = 3 and the reference 1 step earlier.
+
+    The documented loop delay (orchestrator.algorithm): Gauss-Seidel (controller, rotor,
+    amplifier) 1 sample from the A/D to the D/A, Jacobi 3, and the reference reaches the
+    D/A after 1 + D steps with Jacobi, D with Gauss-Seidel.  The equality is to rounding:
+    every state of the two runs sees the same inputs at the same time.
+    """
+    ts = 0.02
+    jac = _centred(paths, "jacobi", 1, ts)
+    gs3 = _centred(paths, "gauss-seidel", 3, ts - 1e-4)
+    gs1 = _centred(paths, "gauss-seidel", 1, ts)
+    for a in ("xA", "yA", "xB", "yB"):
+        d = f"rotor.d_{a}"
+        assert np.max(np.abs(jac[d] - gs3[d])) < 1e-12, a
+    peak = np.max(np.abs(gs1["rotor.d_xA"]))
+    diff = np.max(np.abs(jac["rotor.d_xA"] - gs1["rotor.d_xA"]))
+    assert diff > 0.01 * peak  # the two extra samples are visible ...
+    target = 200 * 122e-9
+    for r in (jac, gs1):  # ... and both loops stay stable and settle on the reference
+        tail = r.time > 0.07
+        assert np.max(np.abs(r["rotor.d_xA"][tail] - target)) < 0.02 * target
+        assert np.max(np.abs(r["rotor.d_yA"][tail])) < 0.5e-6
+    # the y response (gyroscopic coupling) is present and also matches
+    assert np.max(np.abs(jac["rotor.d_yA"])) > 0.2e-6
+
+
+def test_gauss_seidel_order_rotor_first_gives_the_same_loop_delay(paths):
+    """Order rotor, amplifier, controller: same loop delay, the reference acts one step later (docs)."""
+    s = default_system(paths, order=("rotor", "amplifier", "controller"))
+    s.set("rotor.start_on_retainer", "false")
+    s.set("rotor.gravity", "0")
+    ex = Execution(s, 1e-4)
+    ex.add_manipulator(Manipulator("controller.r_xA", Step(0.02 - 1e-4, 200.0), "DSP"))
+    r = ex.run(0.04)
+    ref = _centred(paths, "gauss-seidel", 1, 0.02, speed_rpm=0.0, duration=0.04)
+    assert np.max(np.abs(r["rotor.d_xA"] - ref["rotor.d_xA"])) < 1e-12
+
+
+def test_gauss_seidel_and_jacobi_cli_runs_both_stable(fmu_dir, tmp_path):
+    assert run(["step", "--algorithm", "jacobi", "--duration", "0.25"], fmu_dir, tmp_path) == 0
+    m = summary(tmp_path)["metrics"]
+    assert m["touchdowns_after_liftoff"] == 0 and abs(m["steady_state_error_um"]) < 0.5
+    assert summary(tmp_path)["parameters"] == {"duration": 0.25, "algorithm": "jacobi"}
+
+
+# 4 ------------------------------------------------------------------------------------------
+def test_foreign_controller_runs_in_place_of_the_built_in_one(paths, fmu_dir, tmp_path, default_run):
+    foreign = rename_fmu(paths["controller"], tmp_path / "fmus" / "VendorBoard.fmu", "VendorBoard")
+    out = tmp_path / "out"
+    assert run(["--fmu", f"controller={foreign}"], fmu_dir, out) == 0
+    s = summary(out)
+    assert s["fmus"]["controller"] == str(foreign.resolve())
+    ref = summary(default_run[1])["metrics"]
+    assert s["metrics"]["steady_state_error_um"] == pytest.approx(ref["steady_state_error_um"], rel=1e-9, abs=1e-12)
+
+
+def test_foreign_controller_missing_a_variable_is_refused(paths, fmu_dir, tmp_path, capsys):
+    foreign = rename_fmu(paths["controller"], tmp_path / "Partial.fmu", "Partial", drop_variables=("s_yB",))
+    out = tmp_path / "out"
+    assert run(["--fmu", f"controller={foreign}"], fmu_dir, out) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("amb run: error: ") and len(err.splitlines()) == 1
+    assert "controller: FMU" in err and "has no input 's_yB' (expected a Real input in DSP)" in err
+    assert not out.exists()
+
+
+def test_foreign_controller_missing_a_driven_input_is_refused(paths, fmu_dir, tmp_path, capsys):
+    foreign = rename_fmu(paths["controller"], tmp_path / "NoRef.fmu", "NoRef", drop_variables=("r_xA",))
+    assert run(["--fmu", f"controller={foreign}"], fmu_dir, tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert "has no input 'r_xA' (expected a Real input in DSP)" in err
+
+
+# 5 ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("argv, message", [
+    (["spin"], "unknown scenario 'spin'"),
+    (["step", "--axis", "xC"], "unknown axis 'xC'"),
+    (["--set", "rotor.unbalanse=1e-5"], "unknown parameter 'unbalanse'"),
+    (["--set", "nonsense=1"], "unknown parameter 'nonsense'"),
+    (["--set", "rotor.unbalance=lots"], "expects a number, got 'lots'"),
+    (["--duration", "-1"], "--duration must be > 0"),
+    (["--step", "3e-5"], "does not fit the controller's sample time Ts = 0.0001 s"),
+    (["--fmu", "controller=/nonexistent/X.fmu"], "FMU file /nonexistent/X.fmu does not exist"),
+    (["--fmu", "motor=/tmp/x.fmu"], "no instance 'motor'"),
+    (["--algorithm", "newton"], "invalid choice: 'newton'"),
+    (["--controller", "/nonexistent/k.json"], "no such file"),
+    (["--duration", "0.1"], "must be longer than the step time"),
+])
+def test_bad_input_exit_2_one_line_no_results(argv, message, fmu_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = run(argv, fmu_dir, out)
+    captured = capsys.readouterr()
+    assert rc == 2
+    err = captured.err.strip()
+    assert err.startswith("amb run: error: ") and len(err.splitlines()) == 1, err
+    assert message in err, err
+    assert "Traceback" not in captured.err + captured.out
+    assert not out.exists()
+
+
+def test_not_an_fmu_is_refused(fmu_dir, tmp_path, capsys):
+    bogus = tmp_path / "Controller.fmu"
+    bogus.write_text("hello")
+    assert run(["--fmu", f"controller={bogus}"], fmu_dir, tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert "controller:" in err and "is not an FMU" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_parameter_refused_by_an_fmu_exit_2_no_results(fmu_dir, tmp_path, capsys):
+    assert run(["--set", "amplifier.i0=9"], fmu_dir, tmp_path / "out") == 2
+    err = capsys.readouterr().err
+    assert "parameter 'i0' must be in [0, i_max" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_scenarios_listed_and_help(capsys):
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [ln.split()[0] for ln in lines] == ["default", "liftoff", "step", "spinup", "load"]
+    assert main(["run", "--help"]) == 0
+    assert "--fmu INSTANCE=PATH" in capsys.readouterr().out
