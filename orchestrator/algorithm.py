@@ -211,10 +211,12 @@ class Execution:
             recorder.rows = 1
             if progress is not None:
                 progress.start(n * h)
+            t_loop = _time.perf_counter()
             if profile:
                 self._loop_profiled(plans, P, Y, recorder, drive_all, n, progress)
             else:
                 self._loop(plans, P, Y, recorder, drive_all, n, progress)
+            self.loop_seconds = _time.perf_counter() - t_loop
         finally:
             if progress is not None:
                 progress.finish()
@@ -245,6 +247,9 @@ class Execution:
         single = all(p.rate == 1 for p in plans)
         steps = [(p.slave.set_inputs, p.slave.do_step, p.slave.get_outputs, p.gather, p.uc, p.ud,
                   p.drive if p.varying else None, p.gather.size > 0, p.rate, p.a, p.b, p.y) for p in plans]
+        if single:
+            self._loop_single(plans, P, Y, recorder, drive_all, n, progress)
+            return
         next_tick = _TICK
         for k in range(n):
             t = t0 + k * h
@@ -281,6 +286,53 @@ class Execution:
                 r[0] = t0 + (k + 1) * h
                 r[1:1 + no] = P
                 r[1 + no:] = drive_all[k + 1]
+                row += 1
+            if k >= next_tick:
+                next_tick += _TICK
+                if progress is not None:
+                    progress.update(k * h)
+        recorder.rows = row
+
+    def _loop_single(self, plans, P, Y, recorder, drive_all, n, progress) -> None:
+        """All instances at the base rate: the C functions are called directly, nothing is allocated
+        per step except numpy's view of a driven row."""
+        h, t0 = self.h, self.t0
+        immediate = self.algorithm.immediate
+        take = np.take
+        data, no, dec = recorder.data, P.size, recorder.decimation
+        row = recorder.rows
+        calls = []
+        for p in plans:
+            s = p.slave
+            calls.append((s._c_set, s._c_step, s._c_get, s._c, s._in_vr, s._ni, s._in_val, s._out_vr, s._no,
+                          s._out_val, p.gather if p.gather.size else None, p.uc,
+                          p.ud, p.drive if p.varying else None, s))
+        next_tick = _TICK
+        for k in range(n):
+            t = t0 + k * h
+            for cset, cstep, cget, c, ivr, ni, ival, ovr, no_, oval, gather, uc, ud, drive, s in calls:
+                if gather is not None:
+                    take(P, gather, out=uc, mode="clip")
+                if drive is not None:
+                    ud[:] = drive[k]
+                if ni and cset(c, ivr, ni, ival) > 1:
+                    s._fatal = True
+                    raise s.fail("fmi2SetReal", t)
+                st = cstep(c, t, h, 1)
+                if st > 1:
+                    s._fatal = st == 4
+                    raise s.fail(f"fmi2DoStep(h = {h:g} s)", t)
+                if no_ and cget(c, ovr, no_, oval) > 1:
+                    s._fatal = True
+                    raise s.fail("fmi2GetReal", t)
+            if not immediate:
+                P[:] = Y
+            k1 = k + 1
+            if k1 % dec == 0 or k1 == n:
+                r = data[row]
+                r[0] = t0 + k1 * h
+                r[1:1 + no] = P
+                r[1 + no:] = drive_all[k1]
                 row += 1
             if k >= next_tick:
                 next_tick += _TICK
