@@ -244,3 +244,18 @@ def test_scenarios_listed_and_help(capsys):
     assert [ln.split()[0] for ln in lines] == ["default", "liftoff", "step", "spinup", "load"]
     assert main(["run", "--help"]) == 0
     assert "--fmu INSTANCE=PATH" in capsys.readouterr().out
+
+
+def test_system_file_with_builtin_fmus(fmu_dir, tmp_path):
+    from orchestrator.system import default_connections
+
+    spec = {"instances": {"rotor": "builtin:rotor", "amplifier": "builtin:amplifier",
+                          "controller": {"fmu": "builtin:controller", "parameters": {"delay_samples": 1}}},
+            "connections": [[c.source, c.target] for c in default_connections()],
+            "algorithm": "jacobi"}
+    f = tmp_path / "rig.json"
+    f.write_text(json.dumps(spec))
+    assert run(["liftoff", "--system", str(f)], fmu_dir, tmp_path / "out") == 0
+    s = summary(tmp_path / "out")
+    assert s["algorithm"] == "jacobi" and s["metrics"]["touchdowns_after_liftoff"] == 0
+    assert s["metrics"]["centre_error_um"] < 1.0
