@@ -11,7 +11,8 @@ reference step on xA at 0.15 s; Gauss-Seidel, order controller, rotor, amplifier
    :class:`fmus.amplifier.model.AmplifierModel`, :class:`fmus.controller.model.ControllerModel`)
    stepped with the same semantics without FMI: the floor the FMI run cannot beat.
 
-Run: ``python benchmarks/cosim.py [--duration 1.0] [--json benchmarks/cosim.json]``
+Run: ``python benchmarks/cosim.py [--duration 1.0] [--repeat 3] [--json benchmarks/cosim.json]``
+(the fastest of ``--repeat`` runs of each kind counts: the machine may be shared).
 """
 from __future__ import annotations
 
@@ -91,6 +92,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=1.0, help="simulated seconds per run (default 1.0)")
     ap.add_argument("--json", default=str(Path(__file__).with_suffix(".json")), help="where to write the figures")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each kind; the fastest counts (default 3)")
     ap.add_argument("--fmu-dir", help="folder of the built FMUs (default: the amb cache, set A)")
     args = ap.parse_args(argv)
 
@@ -100,9 +102,10 @@ def main(argv=None):
     paths = ensure_built(folder, "A")
     T = args.duration
 
-    wall_fmi, total_fmi, _, r_fmi = fmi_run(paths, T, profile=False)
-    wall_prof, _, prof, _ = fmi_run(paths, T, profile=True)
-    wall_ip, acc_ip, d_ip = inprocess_run(T)
+    wall_fmi, total_fmi, _, r_fmi = min((fmi_run(paths, T, profile=False) for _ in range(args.repeat)),
+                                        key=lambda x: x[0])
+    wall_prof, _, prof, _ = min((fmi_run(paths, T, profile=True) for _ in range(args.repeat)), key=lambda x: x[0])
+    wall_ip, acc_ip, d_ip = min((inprocess_run(T) for _ in range(args.repeat)), key=lambda x: x[0])
 
     rows = []
     inst = prof["instances"]
@@ -141,7 +144,8 @@ def main(argv=None):
         "in_process_s_per_sim_s": {k: v / T for k, v in acc_ip.items()},
         "max_abs_difference_d_xA_m": agree,
         "goal_wall_s_per_sim_s": 0.25,
-        "command": "python benchmarks/cosim.py --duration %g" % T,
+        "repeat": args.repeat,
+        "command": "python benchmarks/cosim.py --duration %g --repeat %d" % (T, args.repeat),
     }
     Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.json}")
