@@ -123,7 +123,8 @@ def _rotor(set_name: str) -> list[Param]:
         Param("friction_velocity", 1e-3, "m/s", "ASSUMED: regularisation of Coulomb friction, small against "
               "the journal surface speed (0.01 m * 3142 rad/s = 31 m/s)",
               "sliding speed at which the retainer friction reaches tanh(1) = 76 % of mu N"),
-        Param("substeps", 2, "1", "ASSUMED: two RK4 substeps per 1e-4 s step (accuracy shown by test)",
+        Param("substeps", 1, "1", "ASSUMED: one RK4 step per 1e-4 s communication step is accurate "
+              "(tests: 1e-6 relative against 16 substeps; closed loop changes < 0.1 % with 2)",
               "RK4 substeps per communication step", kind="Integer"),
     ]
 

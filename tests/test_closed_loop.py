@@ -70,19 +70,20 @@ def test_lift_off_and_hold_within_2um_of_centre(fmu_paths, rpm):
 
 def test_halving_the_rotor_step_changes_the_trajectory_by_less_than_0p1_percent(fmu_paths):
     """Issue acceptance 5: the rotor's internal step (RK4 substeps per communication step) is
-    fine enough: 2 -> 4 substeps changes a 0.1 s closed-loop lift-off by < 0.1 % (NRMSE: the
-    RMS of the change over the range of the trajectory, all five sensor axes together).
+    fine enough: halving it (1 -> 2 RK4 substeps per 1e-4 s) changes a 0.1 s closed-loop
+    lift-off by < 0.1 % (NRMSE: the RMS of the change over the range of the trajectory, all
+    five sensor axes together).
 
     The largest pointwise change is one A/D step (122 nm): the loop is quantised (12-bit A/D,
     integer D/A), so a tiny numerical difference can flip one rounding for a sample and the
     loop then carries that one-unit difference on; that bound is checked too."""
-    a = closed_loop(fmu_paths, 0.1, rotor_params={"substeps": 2})
-    b = closed_loop(fmu_paths, 0.1, rotor_params={"substeps": 4})
+    a = closed_loop(fmu_paths, 0.1, rotor_params={"substeps": 1})
+    b = closed_loop(fmu_paths, 0.1, rotor_params={"substeps": 2})
     da, db = a[:, 1:6], b[:, 1:6]
     span = da.max() - da.min()
     change = np.sqrt(np.mean((da - db) ** 2)) / span
     worst = np.abs(da - db).max()
-    print(f"2 -> 4 substeps: NRMSE {change * 100:.4f} % of the trajectory range {span * 1e6:.1f} um; "
+    print(f"1 -> 2 substeps: NRMSE {change * 100:.4f} % of the trajectory range {span * 1e6:.1f} um; "
           f"largest pointwise change {worst * 1e9:.1f} nm")
     assert np.abs(da).max() > 50e-6  # a real lift-off trajectory, not a rotor at rest
     assert change < 1e-3

@@ -116,17 +116,19 @@ def test_open_loop_rotor_leaves_the_centre_at_the_unstable_pole_rates():
         assert s_fit == pytest.approx(s_expected[j], rel=0.02)
 
 
-def test_two_substeps_are_accurate():
-    """RK4 with 2 substeps of 5e-5 s against 16 substeps over the unstable growth: 1e-7 relative."""
+def test_the_default_single_substep_is_accurate():
+    """RK4 with one step of 1e-4 s (the default) against 16 substeps over 5 ms of unstable
+    growth at 30,000 rpm (the state grows about 19 times): 1e-6 relative."""
+    assert P["substeps"] == 1
     runs = []
-    for n in (2, 16):
+    for n in (1, 16):
         m = RotorModel(dict(gravity=0.0, start_on_retainer=False, initial_x=1e-6, initial_tilt_y=1e-6,
                             substeps=n))
         u = inputs(speed=OMEGA_30K)
         for k in range(50):
             m.step(k * H, H, u)
         runs.append(np.array(m.X[:10]))
-    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-7, atol=1e-7 * np.abs(runs[1]).max())
+    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-6, atol=1e-6 * np.abs(runs[1]).max())
 
 
 # ---- free gyroscopic rotor -------------------------------------------------------------
