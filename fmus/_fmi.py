@@ -137,9 +137,12 @@ class AmbSlave(Fmi2Slave):
             self._add(v.name, v.kind, Fmi2Causality.output, v.unit, v.description,
                       getter=self.output_getter(i, v),
                       variability=Fmi2Variability.continuous if v.kind == "Real" else Fmi2Variability.discrete)
+        vr_of = {v.name: v.value_reference for v in self.vars.values()}
+        self._in_index = {vr_of[v.name]: i for i, v in enumerate(self.INPUTS) if v.kind == "Real"}
+        self._out_index = {vr_of[v.name]: i for i, v in enumerate(self.OUTPUTS) if v.kind == "Real"}
+        self._get_plans, self._set_plans = {}, {}
         # a model from the default parameters so that outputs have values before initialisation
-        self.model = self.MODEL(dict(self.par))
-        self.y = self.model.y
+        self.build_model()
 
     # ---- registration ---------------------------------------------------------------------
     def _add(self, name, kind, causality, unit, description, getter, setter=None, variability=None):
@@ -184,9 +187,27 @@ class AmbSlave(Fmi2Slave):
         return lambda: self.y[i]
 
     # ---- fast value access ----------------------------------------------------------------
+    # A master asks for the same lists of value references at every step; each list is
+    # turned once into a plan (input or output indices), so that a step costs one tuple,
+    # one dict look-up and a plain loop.  Outputs are read from the model's output list y,
+    # which the model (and _after_set, for direct feedthrough) keeps current.
+    _after_set = None  # subclasses with direct-feedthrough outputs refresh them here
+
+    def _plan(self, vrs, index, cache):
+        key = tuple(vrs)
+        plan = cache.get(key)
+        if plan is None:
+            plan = tuple(index[vr] for vr in key) if all(vr in index for vr in key) else False
+            cache[key] = plan
+        return plan
+
     def get_real(self, vrs):
-        g = self._real_get
         try:
+            plan = self._get_plans.get(tuple(vrs)) or self._plan(vrs, self._out_index, self._get_plans)
+            if plan:
+                y = self.y
+                return [y[i] for i in plan]
+            g = self._real_get
             return [g[vr]() for vr in vrs]
         except KeyError as e:
             err = TypeError(f"no Real variable with valueReference={e.args[0]}")
@@ -197,12 +218,21 @@ class AmbSlave(Fmi2Slave):
             raise
 
     def set_real(self, vrs, values):
-        s = self._real_set
         try:
-            for vr, value in zip(vrs, values):
-                s[vr](value)
-        except KeyError:
-            err = TypeError(f"no settable Real variable with valueReference={vr}")
+            plan = self._set_plans.get(tuple(vrs)) or self._plan(vrs, self._in_index, self._set_plans)
+            total = sum(values)
+            if plan and total - total == 0.0:  # all finite (a NaN or inf makes the difference NaN)
+                u = self.u
+                for i, v in zip(plan, values):
+                    u[i] = v
+            else:  # parameters, or a value to check one by one
+                s = self._real_set
+                for vr, value in zip(vrs, values):
+                    s[vr](value)
+            if self._after_set is not None:
+                self._after_set()
+        except KeyError as e:
+            err = TypeError(f"no settable Real variable with valueReference={e.args[0]}")
             self._fail(err)
             raise err from None
         except BaseException as e:
@@ -283,6 +313,8 @@ class AmbSlave(Fmi2Slave):
         self.u[:] = state["u"]
         self.build_model()
         self.model.set_state(copy.deepcopy(state["model"]))
+        if self._after_set is not None:
+            self._after_set()
         self._initialized = state["initialized"]
 
     # ---- modelDescription: what pythonfmu leaves out ------------------------------------------

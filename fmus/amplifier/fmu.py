@@ -30,11 +30,10 @@ class AmplifierSlave(AmbSlave):
     def parameters(cls):
         return rig.amplifier_parameters(cls.parameter_set)
 
-    def output_getter(self, i, var):
-        n_coils = 2 * len(AXES)
-        if i < n_coils:
-            return lambda: self.y[i]
-        k = i - n_coils
-        j = len(AXES) + k  # index of d_<axis> in the inputs
-        u = self.u
-        return lambda: self.model.sense(k, u[j])
+    def build_model(self):
+        super().build_model()
+        self._after_set()
+
+    def _after_set(self):
+        """The A/D values follow the displacement inputs at once (direct feedthrough)."""
+        self.model.update_sensors(self.u)

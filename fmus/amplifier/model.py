@@ -78,6 +78,7 @@ class AmplifierModel:
         self.noise_rms = p["sensor_noise"]
         self.res = p["sensor_resolution"]
         self.y = [0.0] * len(OUTPUTS)
+        self._h, self._decay = None, 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -91,6 +92,12 @@ class AmplifierModel:
         self.y[:len(COILS)] = self.i
 
     # ---- sensors: direct feedthrough -----------------------------------------------------
+    def update_sensors(self, u) -> None:
+        """Put the A/D values of the displacement inputs u[5:10] into the outputs y[10:15]."""
+        y, sense, n = self.y, self.sense, len(COILS)
+        for k in range(len(AXES)):
+            y[n + k] = sense(k, u[5 + k])
+
     def sense(self, k: int, d: float) -> float:
         """A/D value of sensor channel ``k`` for the displacement ``d`` [m]."""
         if self.res > 0.0:
@@ -142,12 +149,20 @@ class AmplifierModel:
             raise ValueError(f"communication step must be > 0 s, got {h!r}")
         refs = self.references(u)
         i = self.i
-        coil = self._coil
+        if h != self._h:  # exp(-w_b h) of the linear regime, for this step size
+            self._h, self._decay = h, math.exp(-self.wb * h)
+        decay, R, Lwb, V = self._decay, self.R, self.L * self.wb, self.V
         for j in range(len(i)):
-            i[j] = coil(i[j], refs[j], h)
+            ij, r = i[j], refs[j]
+            v = R * ij + Lwb * (r - ij)  # voltage the linear current loop asks for
+            if -V <= v <= V:
+                i[j] = r + (ij - r) * decay
+            else:
+                i[j] = self._coil(ij, r, h)
         if self.noise_rms > 0.0:
-            self.noise = list(self.rng.normal(0.0, self.noise_rms, len(AXES)))
+            self.noise[:] = self.rng.normal(0.0, self.noise_rms, len(AXES)).tolist()
         self._publish()
+        self.update_sensors(u)
 
     # ---- state ---------------------------------------------------------------------------
     def get_state(self) -> dict:
