@@ -310,6 +310,7 @@ class ControllerModel:
             self.x = [0.0] * self.nx
         else:
             self.x = [0.0] * (3 * N)  # per axis: integrator, derivative filter, previous error
+        self._h, self._m_of_h = None, 0  # the last step size and its steps per sample (a cache)
         self.k = 0  # samples taken
         self.sub = 0  # communication steps since the last sample instant
         self.m = 0  # communication steps per sample (0: not known yet)
@@ -362,7 +363,10 @@ class ControllerModel:
 
     def step(self, t: float, h: float, u) -> None:
         """Advance from t to t + h with the inputs ``u`` (INPUTS order) held."""
-        m = self.steps_per_sample(h)
+        if h != self._h:  # checked once per step size
+            self._m_of_h = self.steps_per_sample(h)
+            self._h = h
+        m = self._m_of_h
         if m != self.m:
             if self.sub != 0:
                 raise ValueError(f"communication step changed to {h!r} s between two sample instants "
