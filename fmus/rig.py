@@ -99,6 +99,11 @@ def _rotor(set_name: str) -> list[Param]:
               "friction coefficient of a retainer contact (regularised Coulomb)"),
         Param("journal_radius", 0.01, "m", "ASSUMED: 20 mm journal at the retainer",
               "radius of the rotor where it touches the retainer (sliding speed = radius * speed)"),
+        Param("cross_coupling", 0.0, "1",
+              "ASSUMED: 0; READ 4.3.3: on the rig the x-y coupling at 0 rpm was as large as the gyroscopic "
+              "coupling at full speed (thrust bearing, motor, flux leakage)",
+              "fraction of the magnetic force of each radial magnet pair that also acts on the perpendicular "
+              "axis of the same bearing (flux-leakage coupling; 0: off)"),
         Param("gravity", GRAVITY, "m/s2", "READ: the rotor is horizontal (1.2)", "gravity along -y (0 switches it off)"),
         Param("unbalance", 0.0, "kg.m", "ASSUMED: balanced rotor by default (deterministic reference runs)",
               "static unbalance U = m e (mass times eccentricity)"),

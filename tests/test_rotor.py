@@ -443,3 +443,21 @@ def test_spun_up_race_retainer_holds_the_spinning_rotor():
     assert g[1] < -P["clearance"] and g[3] < -P["clearance"]
     with pytest.raises(ParameterError, match="'retainer_slip'"):
         RotorModel(dict(retainer_slip=1.5))
+
+
+def test_cross_coupling_carries_a_share_of_each_force_to_the_other_axis():
+    """Thesis 4.3.3: x-y coupling at 0 rpm from flux leakage; an optional lumped term."""
+    base = RotorModel(dict(gravity=0.0, start_on_retainer=False))
+    cc = 0.05
+    coupled = RotorModel(dict(gravity=0.0, start_on_retainer=False, cross_coupling=cc))
+    u = inputs()
+    u[0], u[1] = 2.4 + 0.5, 2.4 - 0.5  # xA pulled towards +x, yA balanced
+    X = [0.0] * 11
+    d0, d1 = base.derivatives(X, u), coupled.derivatives(X, u)
+    Fx = base.magnet_force(2.9, 1.9, 0.0)
+    assert Fx > 0
+    assert d1[6] * P["mass"] == pytest.approx(Fx, rel=1e-12)  # the x force is unchanged (Fy = 0)
+    assert d1[8] * P["mass"] == pytest.approx(cc * Fx, rel=1e-12)  # a share of it acts along y
+    assert d0[8] == 0.0
+    with pytest.raises(ParameterError, match="'cross_coupling'"):
+        RotorModel(dict(cross_coupling=1.5))

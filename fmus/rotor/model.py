@@ -27,6 +27,10 @@ Magnet pairs (thesis 2.2, App. A)
     ``GAP_MIN * x0`` (only a guard against a division by zero: the retainer clearance is
     smaller than x0, so the rotor does not come near it in practice).
 
+    Optional (``cross_coupling``, default 0): a fraction of each radial pair's force also
+    acts on the perpendicular axis of the same bearing, a lumped stand-in for the x-y
+    coupling the thesis measured at 0 rpm (4.3.3: thrust bearing, motor, flux leakage).
+
 Unbalance
     A static unbalance U [kg m] gives ``U Omega^2 (cos theta, sin theta)`` at the centre of
     gravity, ``theta = unbalance_phase + integral of Omega``.
@@ -116,6 +120,7 @@ class RotorModel:
         check(0 <= p["retainer_slip"] <= 1, "retainer_slip", "in [0, 1]", p["retainer_slip"])
         check(p["friction_velocity"] > 0, "friction_velocity", "> 0 m/s", p["friction_velocity"])
         check(p["unbalance"] >= 0, "unbalance", ">= 0 kg.m", p["unbalance"])
+        check(abs(p["cross_coupling"]) < 1, "cross_coupling", "in (-1, 1)", p["cross_coupling"])
         check(p["z_bearing_A"] != p["z_bearing_B"], "z_bearing_A", f"!= z_bearing_B = {p['z_bearing_B']!r} m",
               p["z_bearing_A"])
         sub = p["substeps"]
@@ -133,6 +138,7 @@ class RotorModel:
         self.mu, self.R, self.vf = p["contact_friction"], p["journal_radius"], p["friction_velocity"]
         self.slip = p["retainer_slip"]
         self.grav = p["gravity"]
+        self.cc = p["cross_coupling"]
         self.U = p["unbalance"]
         self.substeps = p["substeps"]
         self._cur = [0.0] * 19  # per-step constants (from the held inputs), see _prepare
@@ -203,6 +209,7 @@ class RotorModel:
         c, c2, ca = self.c, self.c * self.c, self.ca
         kc, dc, mu, vf = self.kc, self.dc, self.mu, self.vf
         grav = self.grav
+        cc = self.cc
         sqrt, tanh = math.sqrt, math.tanh
         cur = self._cur  # filled in place by _prepare
 
@@ -245,6 +252,9 @@ class RotorModel:
             if g1 < gmin or g2 < gmin:
                 g1, g2 = max(g1, gmin), max(g2, gmin)
             FyB = kpyB / (g1 * g1) - knyB / (g2 * g2)
+            if cc != 0.0:  # flux-leakage coupling between the two axes of a bearing (thesis 4.3.3)
+                FxA, FyA = FxA + cc * FyA, FyA + cc * FxA
+                FxB, FyB = FxB + cc * FyB, FyB + cc * FxB
             g1 = x0a - z
             g2 = x0a + z
             if g1 < gmina or g2 < gmina:
