@@ -160,6 +160,10 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results", metavar="DIR", help="output folder (default: %(default)s)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
+
+    from . import ssp
+
+    ssp.register(sub)
     return parser
 
 

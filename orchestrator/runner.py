@@ -97,7 +97,7 @@ def prepare(opts: Options) -> Prepared:
 
     step = opts.step
     if opts.system:
-        sys_text = Path(opts.system).read_text() if Path(opts.system).is_file() else None
+        sys_text = Path(opts.system).read_text(errors="replace") if Path(opts.system).is_file() else None
         if sys_text is None:
             raise ConfigError(f"--system {opts.system}: no such file")
         needed = [n for n in DEFAULT_ORDER if f"builtin:{n}" in sys_text.lower()]

@@ -297,8 +297,13 @@ def load_system(path: str | os.PathLike, builtin: dict | None = None, replace: d
 
     ``builtin`` maps rotor/amplifier/controller to the built-in FMU files, used where the
     file says ``"fmu": "builtin:<name>"``.  ``replace`` swaps instances as in :func:`default_system`.
+    An SSP file (``.ssd`` or ``.ssp``) is read by :func:`orchestrator.ssp.load_ssp`.
     """
     p = Path(path)
+    if p.suffix.lower() in (".ssd", ".ssp"):
+        from .ssp import load_ssp
+
+        return load_ssp(p, builtin, replace)
     try:
         spec = json.loads(p.read_text())
     except OSError as e:
