@@ -1,0 +1,198 @@
+"""fmpy's own tools and native hosts.
+
+* Each FMU alone under ``fmpy simulate`` with the documented input files of
+  tests/data/fmpy_inputs (docs/exchange.md): the outputs are the plain model's, stepped with
+  the same held inputs and the same step sizes.
+* A native host (tests/data/native_host/fmu_host.c, no Python in it) runs a pythonfmu FMU only
+  with the Python library preloaded and numpy on PYTHONPATH.
+
+Everything that loads the pythonfmu FMUs runs in a subprocess.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from c_fmu import fmi_headers
+
+DATA = Path(__file__).resolve().parent / "data"
+INPUTS = DATA / "fmpy_inputs"
+H = 1e-4
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(fmu_paths):
+    for n in ("rotor", "amplifier", "controller"):
+        fmu_paths[n]
+    return fmu_paths.folder
+
+
+def fmpy_simulate(fmu, out, *args, timeout=120):
+    """``python -m fmpy simulate FMU ARGS --output-file out``; return the result (structured array)."""
+    from fmpy.util import read_csv
+
+    p = subprocess.run([sys.executable, "-m", "fmpy", "simulate", str(fmu), *map(str, args), "--output-file", str(out)],
+                       capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    return read_csv(str(out))
+
+
+# 1 each FMU alone -----------------------------------------------------------------------------
+def held_inputs(csv_path: Path, times: np.ndarray):
+    """The values fmpy sets at each communication point (its own interpolation, right-hand values at
+    the duplicated rows of a step; between rows it interpolates, which is not always exact)."""
+    from fmpy.simulation import Input
+    from fmpy.util import read_csv
+
+    table = read_csv(str(csv_path))
+    names = table.dtype.names[1:]
+    values = np.stack([table[n] for n in names])
+    rows = [Input.interpolate(time=t, t=table["time"], table=values, after_event=True)[0] for t in times]
+    return list(names), np.array(rows)
+
+
+def model_run(name: str, input_csv: Path, stop: float):
+    """The plain model stepped as fmpy steps the FMU: t_k = k h, h_k = t_(k+1) - t_k, outputs after each step."""
+    from fmus.amplifier.model import AmplifierModel
+    from fmus.controller.model import ControllerModel
+    from fmus.rotor.model import RotorModel
+
+    model = {"rotor": RotorModel, "amplifier": AmplifierModel, "controller": ControllerModel}[name]()
+    n = round(stop / H)
+    times = np.arange(n + 1) * H  # fmpy: start + (k + 1) * output_interval
+    names, u = held_inputs(input_csv, times)
+    order = [names.index(i) for i in model.INPUTS]
+    u = u[:, order]
+    if name == "amplifier":
+        model.update_sensors(list(u[0]))
+    y = [list(model.y)]
+    for k in range(n):
+        model.step(times[k], times[k + 1] - times[k], list(u[k]))
+        y.append(list(model.y))
+    return times, dict(zip(model.OUTPUTS, np.array(y).T))
+
+
+@pytest.mark.parametrize("name", ["rotor", "amplifier", "controller"])
+def test_each_fmu_simulates_alone_with_fmpy_simulate(name, fmu_paths, tmp_path):
+    """Issue: each FMU with `fmpy simulate` and its documented input file gives the plain model's numbers."""
+    csv = INPUTS / f"{name}_input.csv"
+    res = fmpy_simulate(fmu_paths[name], tmp_path / "out.csv", "--input-file", csv, "--output-interval", H,
+                        "--stop-time", 0.01)
+    times, expected = model_run(name, csv, 0.01)
+    assert len(res) == len(times)
+    assert np.allclose(res["time"], times, rtol=0, atol=1e-15)
+    for out, values in expected.items():
+        assert np.array_equal(res[out], values), out
+    # the inputs did something (each file changes inputs at 1 ms and later)
+    moved = {k: float(np.ptp(v)) for k, v in expected.items() if np.ptp(v) > 0}
+    print(f"{name}: outputs that changed: {sorted(moved)}")
+    assert {"rotor": "d_yA", "amplifier": "i_xA_p", "controller": "u_xA"}[name] in moved
+
+
+# 2 a native host -------------------------------------------------------------------------------
+def libpython() -> Path:
+    return Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory):
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is needed to build the native host")
+    out = tmp_path_factory.mktemp("host") / "fmu_host"
+    cmd = ["gcc", "-std=c99", "-D_GNU_SOURCE", "-Wall", "-Werror", f"-I{fmi_headers()}",
+           str(DATA / "native_host" / "fmu_host.c"), "-o", str(out), "-ldl"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def unzip(fmu: Path, where: Path) -> Path:
+    d = where / fmu.stem
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(d)
+    return d
+
+
+def host_run(host, fmu, tmp_path, sets, gets, steps=10, env=None):
+    from fmpy import read_model_description
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(host), str(unzip(fmu, tmp_path)), md.coSimulation.modelIdentifier, md.guid, str(steps), repr(H)]
+    args += [f"{vr[k]}={v!r}" for k, v in sets.items()] + ["--"] + [str(vr[g]) for g in gets]
+    full = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONPATH", "PYTHONHOME")}
+    full.update(env or {})
+    p = subprocess.run(args, capture_output=True, text=True, env=full, timeout=60)
+    back = {v: k for k, v in vr.items()}
+    values = {back[int(line.split("=")[0])]: float(line.split("=")[1]) for line in p.stdout.split()}
+    return p, values
+
+
+def python_env():
+    import numpy
+
+    return {"LD_PRELOAD": str(libpython()), "PYTHONPATH": str(Path(numpy.__file__).parent.parent)}
+
+
+def test_a_native_host_needs_the_python_library_preloaded(host, fmu_paths, tmp_path):
+    """The pythonfmu binaries do not link libpython: they use the interpreter of the process that
+    loads them.  A host without Python cannot even load them; with libpython preloaded (and numpy
+    on PYTHONPATH, for the interpreter the FMU then starts) the FMU runs."""
+    fmu = fmu_paths["controller"]
+    p, _ = host_run(host, fmu, tmp_path / "bare", {"s_xA": -100.0}, ["u_xA"])
+    assert p.returncode == 2
+    assert "undefined symbol: _Py" in p.stderr  # e.g. _Py_NoneStruct
+    p, values = host_run(host, fmu, tmp_path / "python", {"s_xA": -100.0}, ["u_xA"], env=python_env())
+    assert p.returncode == 0, p.stderr
+    # e = 100 held from the first sample: the value of sample 9 (one sample of delay), from the model
+    from fmus.controller.model import ControllerModel
+
+    m = ControllerModel()
+    u = [-100.0] + [0.0] * 14
+    for k in range(10):
+        m.step(k * H, H, u)
+    assert values["u_xA"] == m.y[0] > 100
+
+
+def test_a_native_host_aborts_at_exit_after_an_fmu_imported_numpy_random(host, fmu_paths, tmp_path):
+    """Observed with pythonfmu 0.7, numpy 2 and glibc: once an FMU has imported numpy.random (the
+    Amplifier does, for its sensor noise), a native host that let pythonfmu start Python aborts
+    when it exits ("free(): corrupted unsorted chunks", found by numpy's bundled libgfortran at
+    unload, after pythonfmu finalised Python), although every FMI call returned OK and the values
+    are right.  The Rotor and the Controller (no numpy) exit cleanly; a minimal pythonfmu FMU that
+    only imports numpy.random shows the same, one that imports numpy alone does not.  Python hosts
+    (fmpy, libcosimpy, amb) are not affected: there pythonfmu does not finalise the interpreter."""
+    p, values = host_run(host, fmu_paths["amplifier"], tmp_path / "amp", {"u_xA": 400.0}, ["i_xA_p"], env=python_env())
+    assert values["i_xA_p"] > 2.4 + 0.5  # the step ran
+    assert p.returncode == -6 and "corrupted" in p.stderr  # SIGABRT at exit
+    p, values = host_run(host, fmu_paths["rotor"], tmp_path / "rotor", {}, ["d_yA"], env=python_env())
+    assert p.returncode == 0 and values["d_yA"] < -90e-6
+
+    from pythonfmu.builder import FmuBuilder
+
+    template = ("from pythonfmu import Fmi2Slave, Fmi2Causality, Real\n{imp}\n\n"
+                "class {ident}(Fmi2Slave):\n"
+                "    def __init__(self, **kw):\n"
+                "        super().__init__(**kw)\n"
+                "        self.y = 1.0\n"
+                "        self.register_variable(Real('y', causality=Fmi2Causality.output))\n\n"
+                "    def do_step(self, t, h):\n"
+                "        return True\n")
+    codes = {}
+    for ident, imp in (("ImportsNumpy", "import numpy"), ("ImportsNumpyRandom", "import numpy.random")):
+        src = tmp_path / "src" / ident
+        src.mkdir(parents=True)
+        (src / f"{ident}.py").write_text(template.format(ident=ident, imp=imp))
+        fmu = Path(FmuBuilder.build_FMU(src / f"{ident}.py", dest=tmp_path / "built"))
+        p, values = host_run(host, fmu, tmp_path / ident, {}, ["y"], env=python_env())
+        assert values["y"] == 1.0
+        codes[ident] = p.returncode
+    assert codes == {"ImportsNumpy": 0, "ImportsNumpyRandom": -6}
