@@ -625,7 +625,8 @@ def register(subparsers) -> None:
         description="Write the system of an amb run (the three FMUs, or the --fmu / --system replacements, with "
                     "the scenario's parameter values) as SSP 1.0: OUT/SystemStructure.ssd, OUT/resources/*.fmu and "
                     "OUT/scenario.json (the scenario's input events as a libcosim scenario file), or, when OUT ends "
-                    "in .ssp, one archive with the same files. See docs/exchange.md.",
+                    "in .ssp, one archive with the same files. Optionally also the closed loop as one fmpy "
+                    "container FMU. See docs/exchange.md.",
         epilog="Exit codes: 0 ok, 2 bad input.")
     e.add_argument("out", metavar="OUT", help="output folder, or an archive name ending in .ssp")
     e.add_argument("scenario", nargs="?", default="default", metavar="SCENARIO",
@@ -648,6 +649,9 @@ def register(subparsers) -> None:
     e.add_argument("--system", metavar="FILE", help="system file (JSON, .ssd or .ssp) to export instead of the "
                                                     "built-in system")
     e.add_argument("--fmu-dir", metavar="DIR", help="folder of the built-in FMUs (as for amb run)")
+    e.add_argument("--container", metavar="FMU", help="also write the closed loop as one fmpy container FMU "
+                                                      "(jacobi stepping) and FMU_input.csv, the scenario's inputs "
+                                                      "for fmpy simulate --input-file (docs/exchange.md)")
     e.set_defaults(func=_cmd_export)
 
 
@@ -678,6 +682,17 @@ def _cmd_export(args) -> int:
         files = export_ssp(prep.system, args.out, ex.h, stop_time=prep.scenario.duration,
                            algorithm=ex.algorithm.name, order=ex.order, manipulators=prep.scenario.manipulators,
                            description=f"MECOS miniVS AMB rig, scenario {prep.scenario.name} (amb-cosim)")
+        if args.container:
+            from .container import make_container_fmu
+
+            from .container import input_csv
+
+            files["container"] = make_container_fmu(prep.system, args.container, ex.h,
+                                                    stop_time=prep.scenario.duration,
+                                                    manipulators=prep.scenario.manipulators)
+            files["container_input"] = input_csv(Path(args.container).with_name(Path(args.container).stem
+                                                                                + "_input.csv"),
+                                                 prep.scenario.manipulators, prep.scenario.duration, ex.h)
     except ConfigError as e:
         return fail(e)
     except SimulationError as e:
