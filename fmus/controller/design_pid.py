@@ -4,7 +4,8 @@ Run ``python -m fmus.controller.design_pid`` to print the closed-loop figures of
 gains stored in :mod:`fmus.rig` (``--tune`` searches new gains first).  This script
 needs python-control; the Controller FMU does not import it.
 
-The linear model (DSP units in and out, discrete at Ts), per thesis ch. 3 and 5.1:
+The linear model (DSP units in and out, discrete at Ts), per thesis ch. 3 and 5.1, from
+:mod:`orchestrator.linear` (the project's one linear model):
 
 * rotor, 4 radial DOF q = [beta, x, phi, y] plus the axial z (decoupled)::
 
@@ -30,103 +31,48 @@ input sensitivity (I + K G)^-1 with all other loops closed.  Zone A is a peak be
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 
-import control
 import numpy as np
 
+from orchestrator import linear
+
 from .. import rig
-from .model import pid_coefficients
 
 AXES = rig.AXES
 RPM_MAX = 30000.0
 
 
+def _omega_rpm(omega: float) -> float:
+    return omega / linear.RAD_PER_RPM
+
+
 def plant_ct(set_name: str = "A", omega: float = 0.0, amp=None):
-    """Continuous plant u [DSP] (5) -> s [DSP] (5): amplifiers, rotor, sensors."""
-    r = rig.defaults(rig.rotor_parameters(set_name))
-    a = rig.defaults(rig.amplifier_parameters(set_name)) if amp is None else amp
-    g = rig.PARAMETER_SETS[set_name]
-    ks, ki = g["ks"], g["ki"]
-    m, Jx, Jz = r["mass"], r["Jx"], r["Jz"]
-    zA, zB, sA, sB = r["z_bearing_A"], r["z_bearing_B"], r["z_sensor_A"], r["z_sensor_B"]
-    cpu, mpu = a["current_per_unit"], a["meters_per_unit"]
-    wb = 2 * math.pi * a["current_bandwidth"]
-    # q = [beta, x, phi, y, z]; axes order xA, yA, xB, yB, z
-    Tb = np.zeros((5, 5))  # bearing displacement of each axis from q
-    Tb[0, [0, 1]] = zA, 1
-    Tb[1, [2, 3]] = zA, 1
-    Tb[2, [0, 1]] = zB, 1
-    Tb[3, [2, 3]] = zB, 1
-    Tb[4, 4] = 1
-    Tsn = Tb.copy()  # sensor displacement of each axis from q
-    Tsn[0, 0] = sA
-    Tsn[1, 2] = sA
-    Tsn[2, 0] = sB
-    Tsn[3, 2] = sB
-    M = np.diag([Jx, m, Jx, m, m])
-    G = np.zeros((5, 5))
-    G[0, 2] = Jz * omega
-    G[2, 0] = -Jz * omega
-    Minv = np.linalg.inv(M)
-    n = 5
-    # states: q (5), qdot (5), i (5)
-    A = np.zeros((15, 15))
-    A[0:5, 5:10] = np.eye(n)
-    A[5:10, 0:5] = Minv @ Tb.T @ (ks * Tb)
-    A[5:10, 5:10] = -Minv @ G
-    A[5:10, 10:15] = Minv @ Tb.T * ki
-    A[10:15, 10:15] = -wb * np.eye(n)
-    B = np.zeros((15, 5))
-    B[10:15, :] = wb * cpu * np.eye(n)
-    C = np.zeros((5, 15))
-    C[:, 0:5] = Tsn / mpu
-    return control.ss(A, B, C, np.zeros((5, 5)))
+    """Continuous plant u [DSP] (5) -> s [DSP] (5): amplifiers, rotor, sensors (:func:`orchestrator.linear.rotor_plant`).
+
+    ``omega`` in rad/s; ``amp`` optionally replaces amplifier parameters (rig names).
+    """
+    p = linear.parameters(set_name)
+    if amp is not None:
+        p = dataclasses.replace(p, wb=2 * math.pi * amp["current_bandwidth"], cpu=amp["current_per_unit"],
+                                mpu=amp["meters_per_unit"])
+    return linear.rotor_plant(speed_rpm=_omega_rpm(omega), units="dsp", p=p)
 
 
 def plant_dt(set_name="A", omega=0.0, Ts=1e-4, n_delay=1):
-    """ZOH discretisation of :func:`plant_ct` with ``n_delay`` samples of input delay."""
-    P = control.c2d(plant_ct(set_name, omega), Ts, method="zoh")
-    if n_delay == 0:
-        return P
-    A, B, C = (np.asarray(X) for X in (P.A, P.B, P.C))
-    nx, nu = A.shape[0], B.shape[1]
-    nd = n_delay * nu
-    # delay line d[k+1] = shift(d[k]), u enters the last slot; the plant sees the oldest
-    Ad = np.zeros((nx + nd, nx + nd))
-    Ad[:nx, :nx] = A
-    Ad[:nx, nx:nx + nu] = B
-    for j in range(n_delay - 1):
-        Ad[nx + j * nu:nx + (j + 1) * nu, nx + (j + 1) * nu:nx + (j + 2) * nu] = np.eye(nu)
-    Bd = np.zeros((nx + nd, nu))
-    Bd[nx + nd - nu:, :] = np.eye(nu)
-    Cd = np.hstack([C, np.zeros((C.shape[0], nd))])
-    return control.ss(Ad, Bd, Cd, np.zeros((nu, nu)), Ts)
+    """ZOH discretisation of :func:`plant_ct` with ``n_delay`` samples of input delay (:func:`orchestrator.linear.zoh_plant`)."""
+    return linear.zoh_plant(set_name, _omega_rpm(omega), Ts, n_delay, units="dsp")
 
 
 def pid_ss(gains: dict, Ts: float):
     """The 5x5 diagonal discrete PID K(z) of the gains (rig parameter names)."""
-    blocks = []
-    for axis in AXES:
-        grp = "axial" if axis == "z" else "radial"
-        num, den = pid_coefficients(gains[f"kp_{grp}"], gains[f"ki_{grp}"], gains[f"kd_{grp}"],
-                                    gains[f"fd_{grp}"], Ts)
-        blocks.append(control.tf2ss(control.tf(num, den, Ts)))
-    return control.append(*blocks)
+    return linear.pid(gains, Ts)
 
 
 def closed_loop(P, K):
-    """Closed loop of u = K (r - s) + e with inputs [r, e] and outputs [s, u]."""
-    # P: u -> s, K: err -> u.  Build with interconnect-free algebra on the ss matrices.
-    Ap, Bp, Cp = (np.asarray(X) for X in (P.A, P.B, P.C))
-    Ak, Bk, Ck, Dk = (np.asarray(X) for X in (K.A, K.B, K.C, K.D))
-    n_p, n_k = Ap.shape[0], Ak.shape[0]
-    # u = Ck xk + Dk (r - Cp xp) + e  (P has no feedthrough)
-    A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]])
-    B = np.block([[Bp @ Dk, Bp], [Bk, np.zeros((n_k, 5))]])
-    C = np.block([[Cp, np.zeros((5, n_k))], [-Dk @ Cp, Ck]])
-    D = np.block([[np.zeros((5, 5)), np.zeros((5, 5))], [Dk, np.eye(5)]])
-    return control.ss(A, B, C, D, P.dt)
+    """Closed loop of u = K (r - s) + e with inputs [r, e] and outputs [s, u] (:func:`orchestrator.linear.closed_loop`)."""
+    return linear.closed_loop(P, K)
 
 
 def analyse(gains: dict, set_name="A", rpm=0.0, n_delay=1, Ts=1e-4, n_freq=800):
