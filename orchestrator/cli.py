@@ -161,9 +161,10 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
-    from . import ssp
+    from . import linearize, ssp
 
     ssp.register(sub)
+    linearize.register(sub)
     return parser
 
 
