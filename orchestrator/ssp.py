@@ -44,7 +44,7 @@ from urllib.parse import unquote, urlparse
 from xml.etree import ElementTree as ET
 
 from .errors import ConfigError, ConnectionCheckError
-from .system import Connection, System, _listing
+from .system import Connection, System
 
 SSD_FILE = "SystemStructure.ssd"
 SCENARIO_FILE = "scenario.json"
@@ -66,6 +66,12 @@ RATE_RTOL = 1e-9
 
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
+
+
+def _names(names, limit=12) -> str:
+    names = list(names)
+    more = f", ... ({len(names)} in all)" if len(names) > limit else ""
+    return ", ".join(names[:limit]) + more if names else "none"
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -369,7 +375,7 @@ def _locate(path: Path) -> tuple[Path, Path]:
             with zipfile.ZipFile(path) as z:
                 if SSD_FILE not in z.namelist():
                     raise ConfigError(f"SSP archive {path} has no {SSD_FILE} at its top level "
-                                      f"(it has {_listing(z.namelist())})")
+                                      f"(it has {_names(z.namelist())})")
                 d = Path(tempfile.mkdtemp(prefix="amb_ssp_"))
                 _EXTRACTED.append(d)
                 for member in z.infolist():
@@ -468,6 +474,9 @@ def load_ssp(path: str | os.PathLike, builtin: dict | None = None, replace: dict
                 unsupported.append(f"component {c.get('name')!r}: parameter mappings")
             if b.get("prefix"):
                 unsupported.append(f"component {c.get('name')!r}: parameter binding prefix {b.get('prefix')!r}")
+            if b.get("sourceBase", "SSD") != "SSD":
+                unsupported.append(f"component {c.get('name')!r}: parameter binding sourceBase "
+                                   f"{b.get('sourceBase')!r} (expected SSD: relative to the .ssd)")
     if unsupported:
         raise ConfigError(f"{where}: not supported: " + "; ".join(dict.fromkeys(unsupported)))
     if not components:
