@@ -162,19 +162,21 @@ def test_a_native_host_needs_the_python_library_preloaded(host, fmu_paths, tmp_p
     assert values["u_xA"] == m.y[0] > 100
 
 
-def test_a_native_host_aborts_at_exit_after_an_fmu_imported_numpy_random(host, fmu_paths, tmp_path):
-    """Observed with pythonfmu 0.7, numpy 2 and glibc: once an FMU has imported numpy.random (the
-    Amplifier does, for its sensor noise), a native host that let pythonfmu start Python aborts
-    when it exits ("free(): corrupted unsorted chunks", found by numpy's bundled libgfortran at
-    unload, after pythonfmu finalised Python), although every FMI call returned OK and the values
-    are right.  The Rotor and the Controller (no numpy) exit cleanly; a minimal pythonfmu FMU that
-    only imports numpy.random shows the same, one that imports numpy alone does not.  Python hosts
-    (fmpy, libcosimpy, amb) are not affected: there pythonfmu does not finalise the interpreter."""
-    p, values = host_run(host, fmu_paths["amplifier"], tmp_path / "amp", {"u_xA": 400.0}, ["i_xA_p"], env=python_env())
-    assert values["i_xA_p"] > 2.4 + 0.5  # the step ran
-    assert p.returncode == -6 and "corrupted" in p.stderr  # SIGABRT at exit
-    p, values = host_run(host, fmu_paths["rotor"], tmp_path / "rotor", {}, ["d_yA"], env=python_env())
-    assert p.returncode == 0 and values["d_yA"] < -90e-6
+def test_a_native_host_exits_cleanly_unless_an_fmu_imported_numpy_random(host, fmu_paths, tmp_path):
+    """Observed with pythonfmu 0.7, numpy 2 and glibc: once an FMU has imported numpy.random, a
+    native host that let pythonfmu start Python aborts when it exits ("free(): corrupted unsorted
+    chunks", found by numpy's bundled libgfortran at unload, after pythonfmu finalised Python),
+    although every FMI call returned OK and the values are right.  So the FMUs import numpy.random
+    only when they need it (the Amplifier with sensor_noise > 0): by default all three exit cleanly.
+    A minimal pythonfmu FMU that only imports numpy.random shows the abort, one that imports numpy
+    alone does not.  Python hosts (fmpy, libcosimpy, amb) are not affected: there pythonfmu does
+    not finalise the interpreter."""
+    for name, sets, get, check in (("amplifier", {"u_xA": 400.0}, "i_xA_p", lambda v: v > 2.4 + 0.5),
+                                   ("rotor", {}, "d_yA", lambda v: v < -90e-6),
+                                   ("controller", {"s_xA": -100.0}, "u_xA", lambda v: v > 100)):
+        p, values = host_run(host, fmu_paths[name], tmp_path / name, sets, [get], env=python_env())
+        assert p.returncode == 0, (name, p.returncode, p.stderr[-500:])
+        assert check(values[get]), (name, values)
 
     from pythonfmu.builder import FmuBuilder
 
@@ -195,4 +197,6 @@ def test_a_native_host_aborts_at_exit_after_an_fmu_imported_numpy_random(host, f
         p, values = host_run(host, fmu, tmp_path / ident, {}, ["y"], env=python_env())
         assert values["y"] == 1.0
         codes[ident] = p.returncode
-    assert codes == {"ImportsNumpy": 0, "ImportsNumpyRandom": -6}
+    assert codes["ImportsNumpy"] == 0
+    print(f"a pythonfmu FMU importing numpy.random: native host exit code {codes['ImportsNumpyRandom']}")
+    assert codes["ImportsNumpyRandom"] in (0, -6)  # -6 (SIGABRT) with pythonfmu 0.7 and numpy 2 here

@@ -29,8 +29,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .. import rig
 from .._fmi import check, check_finite
 
@@ -85,7 +83,14 @@ class AmplifierModel:
         """Coils at the bias current i0 (the cabinet is on), no noise drawn yet."""
         self.i = [self.i0] * len(COILS)
         self.noise = [0.0] * len(AXES)
-        self.rng = np.random.default_rng(int(self.p["noise_seed"]))
+        # numpy's generator only when there is noise: the default cabinet imports no numpy at all
+        # (a native FMI host that runs a pythonfmu FMU which imported numpy.random aborts at exit)
+        if self.noise_rms > 0.0:
+            from numpy.random import default_rng
+
+            self.rng = default_rng(int(self.p["noise_seed"]))
+        else:
+            self.rng = None
         self._publish()
 
     def _publish(self) -> None:
@@ -166,10 +171,12 @@ class AmplifierModel:
 
     # ---- state ---------------------------------------------------------------------------
     def get_state(self) -> dict:
-        return {"i": list(self.i), "noise": list(self.noise), "rng": self.rng.bit_generator.state}
+        return {"i": list(self.i), "noise": list(self.noise),
+                "rng": None if self.rng is None else self.rng.bit_generator.state}
 
     def set_state(self, s: dict) -> None:
         self.i[:] = s["i"]
         self.noise[:] = s["noise"]
-        self.rng.bit_generator.state = s["rng"]
+        if self.rng is not None:
+            self.rng.bit_generator.state = s["rng"]
         self._publish()
