@@ -161,10 +161,11 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
-    from . import linearize, ssp
+    from . import linearize, ssp, validate
 
     ssp.register(sub)
     linearize.register(sub)
+    validate.register(sub)
     return parser
 
 
