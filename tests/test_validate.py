@@ -1,0 +1,271 @@
+"""Reference step responses and ``amb validate`` (orchestrator.validate).
+
+The shipped references are the linear closed loop (orchestrator.linear, python-control), not the
+co-simulation; these tests run the co-simulation against them (thesis 4.3.2: reference steps of
+200 DSP units = 24.4 um; small steps of 20 units) and check that the comparison can fail.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from orchestrator import validate as V
+from orchestrator.cli import main
+
+UM_PER_UNIT = 0.122
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(fmu_paths):
+    for name in ("rotor", "amplifier", "controller"):
+        fmu_paths[name]
+    return str(fmu_paths.folder)
+
+
+def validate_cli(args, fmu_dir, out):
+    return main(["validate", *map(str, args), "--fmu-dir", fmu_dir, "--out", str(out)])
+
+
+@pytest.fixture(scope="module")
+def shipped_run(fmu_dir, tmp_path_factory):
+    """``amb validate`` on every shipped reference (one co-simulation each)."""
+    out = tmp_path_factory.mktemp("validation")
+    rc = validate_cli([], fmu_dir, out)
+    return rc, out, json.loads((out / "validation.json").read_text())
+
+
+def _copy_reference(name, folder, new_name, transform):
+    """A modified copy of shipped reference ``name``: ``transform(t, y)`` -> y (dict axis -> um)."""
+    meta = json.loads((V.REFERENCE_DIR / f"{name}.json").read_text())
+    header, data = V.read_csv(V.REFERENCE_DIR / meta["csv"])
+    t = data[:, 0]
+    y = {a: data[:, header.index(f"d_{a}_um")] for a in V.RADIAL}
+    y = transform(t, y)
+    for a in V.RADIAL:
+        data[:, header.index(f"d_{a}_um")] = y[a]
+    meta["name"], meta["csv"] = new_name, f"{new_name}.csv"
+    np.savetxt(folder / meta["csv"], data, delimiter=",", header=",".join(header), comments="")
+    (folder / f"{new_name}.json").write_text(json.dumps(meta))
+    return folder / f"{new_name}.json"
+
+
+# ---- the shipped references -----------------------------------------------------------------------------
+def test_shipped_references_are_the_linear_model_of_today(tmp_path):
+    """Regenerating them (python -m orchestrator.validate --regenerate) gives the shipped files: a change of
+    the rig parameters, the controller or the loop model makes this fail until they are regenerated."""
+    shipped = V.shipped_references()
+    assert len(shipped) == 16  # 4 radial axes x (0, 30,000 rpm) x (20, 200 DSP units)
+    assert V.main(["--regenerate", str(tmp_path)]) == 0
+    for p in shipped:
+        new = json.loads((tmp_path / p.name).read_text())
+        old = json.loads(p.read_text())
+        assert new == old, p.name
+        h0, d0 = V.read_csv(V.REFERENCE_DIR / old["csv"])
+        h1, d1 = V.read_csv(tmp_path / new["csv"])
+        assert h0 == h1 and d0.shape == d1.shape and d0.shape[0] in (201, 501)
+        assert np.max(np.abs(d0 - d1)) < 1e-6 * max(1.0, np.max(np.abs(d0)))
+        assert old["command"] == V.REGENERATE and old["kind"] == "linear"
+        for key in ("scenario", "controller", "generated_by", "tolerances"):
+            assert old[key], (p.name, key)
+
+
+def test_amb_validate_passes_on_the_shipped_references(shipped_run, capsys):
+    rc, out, doc = shipped_run
+    assert rc == 0 and doc["passed"]
+    assert len(doc["references"]) == 16
+    report = (out / "report.md").read_text()
+    assert "16 of 16 references pass" in report and "| step_xA_30000rpm_200 |" in report
+    for r in doc["references"]:
+        assert (out / f"{r['name']}.png").stat().st_size > 10_000
+        judged = [c for c in r["checks"] if c["passed"] is not None]
+        assert len(judged) >= 10 and all(c["passed"] for c in judged)
+
+
+def _stepped_nrmse(doc, name):
+    ref = next(r for r in doc["references"] if r["name"] == name)
+    axis = name.split("_")[1]
+    return next(c["simulated"] for c in ref["checks"] if c["metric"] == "nrmse" and c["axis"] == axis)
+
+
+def test_20_unit_steps_match_the_linear_reference_within_2_percent(shipped_run, capsys):
+    """Issue acceptance 3: the co-simulated 20-unit step on every radial axis at 0 and 30,000 rpm within 2 %
+    NRMSE of its linear reference; the 200-unit step departs by much more (reported)."""
+    _, _, doc = shipped_run
+    small = {r["name"]: _stepped_nrmse(doc, r["name"]) for r in doc["references"] if r["name"].endswith("_20")}
+    large = {r["name"]: _stepped_nrmse(doc, r["name"]) for r in doc["references"] if r["name"].endswith("_200")}
+    with capsys.disabled():
+        print("\nNRMSE of the stepped axis against the linear reference:")
+        for k in sorted(small):
+            print(f"  {k:24s} {100 * small[k]:5.2f} %    {k + '0':25s} {100 * large[k + '0']:5.2f} %")
+    assert len(small) == len(large) == 8
+    assert max(small.values()) < 0.02
+    assert min(large.values()) > 0.15  # the 50 V slew limit and the D/A and current limits
+
+
+def test_an_extra_sample_of_loop_delay_in_the_linear_model_misses_the_co_simulation(fmu_dir):
+    """The 2 % bound has teeth: the linear loop with one sample more or less of controller delay is
+    further than 2 % from the same co-simulated 20-unit step."""
+    from orchestrator import linear
+
+    ref = V.load_reference(V.REFERENCE_DIR / "step_xA_30000rpm_20.json")
+    t, y, _, _ = V.simulate(ref, fmu_dir)
+    sim = np.interp(ref.t, t, y["xA"])
+    assert V.nrmse(sim, ref.y["xA"], ref.amplitude_um, ref.offset_um) < 0.02
+    for d in (0, 2):
+        loop = linear.cosim_loop(speed_rpm=30000.0, delay_samples=d)
+        _, Y = linear.step_response(loop, "xA", 20.0, ref.t.size)
+        alt = np.asarray(Y)[list(loop.output_labels).index("d_xA")] * 1e6
+        assert V.nrmse(sim, alt, ref.amplitude_um, ref.offset_um) > 0.025, d
+
+
+# ---- it can fail -------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name, change, expect", [
+    ("step_xA_0rpm_20", "scale", ["xA nrmse", "xA overshoot_pct"]),
+    ("step_yB_30000rpm_20", "delay", ["yB nrmse", "yB dead_time_s"]),
+    ("step_xB_30000rpm_200", "scale", ["xB nrmse", "xB steady_state_error_um"]),
+    ("step_yA_0rpm_200", "delay", ["yA dead_time_s"]),
+])
+def test_amb_validate_fails_on_a_scaled_or_delayed_reference(fmu_dir, tmp_path, capsys, name, change, expect):
+    """Issue acceptance 4: a reference scaled by 1.3 or delayed by 1 ms fails (exit 1), naming axis and metric."""
+    def transform(t, y):
+        if change == "scale":
+            return {a: 1.3 * v for a, v in y.items()}
+        n = int(round(1e-3 / (t[1] - t[0])))
+        return {a: np.concatenate([np.zeros(n), v[:-n]]) for a, v in y.items()}
+
+    ref = _copy_reference(name, tmp_path, f"{name}_{change}", transform)
+    rc = validate_cli([ref], fmu_dir, tmp_path / "out")
+    text = capsys.readouterr().out
+    assert rc == 1
+    assert f"FAIL {name}_{change}" in text
+    for e in expect:
+        assert f"{name}_{change}: {e}:" in text, (e, text)
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "**FAIL**" in report and "0 of 1 references pass" in report
+
+
+# ---- measured references -----------------------------------------------------------------------------------
+def _measured_csv(path, units="um", rate=5000.0, t0=0.02, pre=0.02, column="disp_xA_meas"):
+    """A rig-style CSV from the 20-unit xA reference: another time base, sample rate, column name and unit,
+    samples before the step (resting at an offset with some noise)."""
+    ref = V.load_reference(V.REFERENCE_DIR / "step_xA_0rpm_20.json")
+    t = np.arange(-pre, ref.window_s + 1e-9, 1.0 / rate)
+    y = np.interp(t, ref.t, ref.y["xA"], left=0.0)
+    y = y + 0.9 + np.random.default_rng(3).normal(0.0, 0.01, t.size)  # the rig's own zero
+    if units == "dsp":
+        y = y / UM_PER_UNIT
+    with open(path, "w") as f:
+        f.write(f"# measured on the rig (stand-in)\ntime,{column},other\n")
+        for a, b in zip(t + t0, y):
+            f.write(f"{a:.6f},{b:.6f},0\n")
+    return path
+
+
+@pytest.mark.parametrize("units", ["um", "dsp"])
+def test_a_measured_csv_validates_through_the_options(fmu_dir, tmp_path, capsys, units):
+    """Issue acceptance 5: a CSV in um (or A/D units), with its own column names, time base and 5 kHz."""
+    csv = _measured_csv(tmp_path / "rig_step.csv", units=units)
+    args = [csv, "--axis", "xA", "--amplitude", "20", "--time-column", "time", "--column", "xA=disp_xA_meas",
+            "--units", units, "--step-time", "0.02", "--set", "amplifier.bus_voltage=1e4",
+            "--tolerance", "nrmse=0.02"]
+    assert validate_cli(args, fmu_dir, tmp_path / "out") == 0, capsys.readouterr()
+    doc = json.loads((tmp_path / "out" / "validation.json").read_text())
+    (r,) = doc["references"]
+    nr = next(c for c in r["checks"] if c["metric"] == "nrmse")
+    assert nr["simulated"] < 0.02 and nr["tolerance"] == 0.02
+    # the wrong unit is caught
+    bad = list(args)
+    bad[bad.index("--units") + 1] = "mm" if units == "um" else "um"
+    assert validate_cli(bad, fmu_dir, tmp_path / "out2") == 1
+
+
+def test_a_measured_csv_with_a_metadata_file(fmu_dir, tmp_path):
+    _measured_csv(tmp_path / "rig.csv", column="x_a")
+    meta = {"format": "amb-reference", "kind": "measured", "csv": "rig.csv", "columns": {"time": "time", "xA": "x_a"},
+            "units": "um", "step_time_s": 0.02, "window_s": 0.04,
+            "scenario": {"axis": "xA", "speed_rpm": 0, "amplitude_dsp": 20, "set": ["amplifier.bus_voltage=1e4"]},
+            "tolerances": {"nrmse": {"stepped": 0.02}, "rise_time_s": {"abs": 2e-4}}}
+    (tmp_path / "rig.json").write_text(json.dumps(meta))
+    assert validate_cli([tmp_path / "rig.csv"], fmu_dir, tmp_path / "out") == 0  # found beside the CSV
+
+
+# ---- bad input: exit 2, one line, nothing run -----------------------------------------------------------------
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("case, fragment", [
+    ("missing", "no such file"),
+    ("not_numbers", "is not all numbers"),
+    ("ragged", "fields; expected 3"),
+    ("no_column", "no column 'nope' for axis xA"),
+    ("units", "unknown unit"),
+    ("no_axis", "needs --axis and --amplitude"),
+    ("bad_axis", "--axis zz"),
+    ("json_format", "not a reference metadata file"),
+    ("json_tolerance", "unknown tolerance 'speed'"),
+    ("time_order", "must increase strictly"),
+    ("bad_tolerance_opt", "--tolerance nrmse=abc"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, case, fragment):
+    good = "time,x\n0,0\n0.001,1\n0.002,2\n"
+    csv = _write(tmp_path / "m.csv", good)
+    opts = ["--axis", "xA", "--amplitude", "20"]
+    if case == "missing":
+        args = [tmp_path / "nothing.json"]
+    elif case == "not_numbers":
+        args = [_write(tmp_path / "m.csv", "time,x\n0,0\n0.001,abc\n0.002,2\n"), *opts]
+    elif case == "ragged":
+        args = [_write(tmp_path / "m.csv", "time,x,y\n0,0,0\n0.001,1\n0.002,2,2\n"), *opts]
+    elif case == "no_column":
+        args = [csv, *opts, "--column", "xA=nope"]
+    elif case == "units":
+        args = [csv, *opts, "--units", "furlong"]
+    elif case == "no_axis":
+        args = [csv]
+    elif case == "bad_axis":
+        args = [csv, "--axis", "zz", "--amplitude", "20"]
+    elif case == "json_format":
+        args = [_write(tmp_path / "r.json", json.dumps({"format": "something"}))]
+    elif case == "json_tolerance":
+        meta = json.loads((V.REFERENCE_DIR / "step_xA_0rpm_20.json").read_text())
+        meta["csv"] = str(V.REFERENCE_DIR / meta["csv"])
+        meta["tolerances"]["speed"] = {"abs": 1}
+        args = [_write(tmp_path / "r.json", json.dumps(meta))]
+    elif case == "time_order":
+        args = [_write(tmp_path / "m.csv", "time,x\n0,0\n0.002,1\n0.001,2\n"), *opts]
+    else:
+        args = [csv, *opts, "--tolerance", "nrmse=abc"]
+    rc = main(["validate", *map(str, args), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("amb validate: error:"), err
+    assert fragment in err[0], err[0]
+    assert not (tmp_path / "out").exists()
+
+
+# ---- definitions -----------------------------------------------------------------------------------------------
+def test_metrics_of_a_known_waveform():
+    """First-order step 1 - exp(-t/tau) with tau = 1 ms: rise 10-90 % = tau ln 9; no overshoot;
+    2 % settling at tau ln 50; dead time to the band."""
+    t = np.arange(0, 0.02, 1e-6)
+    tau, A = 1e-3, 2.0
+    y = {"xA": A * (1 - np.exp(-t / tau)), "xB": 0.3 * np.sin(2000 * t), "yA": 0 * t, "yB": -0.5 * np.exp(-t / tau)}
+    m = V.step_metrics(t, y, "xA", A, 0.02 * A)
+    assert m["rise_time_s"] == pytest.approx(tau * np.log(9), abs=2e-6)
+    assert m["overshoot_pct"] == 0.0
+    assert m["settling_time_s"] == pytest.approx(tau * np.log(50), abs=2e-6)
+    assert m["dead_time_s"] == pytest.approx(-tau * np.log(1 - 0.02), abs=2e-6)
+    assert m["steady_state_error_um"] == pytest.approx(0.0, abs=1e-6)
+    assert m["peak_coupling_um"] == pytest.approx(0.5)
+    assert m["peak_inplane_coupling_um"] == pytest.approx(0.3, rel=1e-3)
+
+
+def test_nrmse_allows_an_offset_of_at_most_the_allowance():
+    ref = np.linspace(0, 1, 101)
+    assert V.nrmse(ref + 0.1, ref, 2.0, offset=0.122) == pytest.approx(0.0, abs=1e-12)
+    assert V.nrmse(ref + 0.3, ref, 2.0, offset=0.122) == pytest.approx((0.3 - 0.122) / 2.0)
+    assert V.nrmse(1.3 * ref, ref, 1.0, offset=0.0) == pytest.approx(0.3 * np.sqrt(np.mean(ref ** 2)))
