@@ -714,11 +714,11 @@ def references_from_args(args) -> list[Reference]:
     for item in items:
         p = Path(item)
         if p.suffix.lower() == ".csv" and (measured_opts or not p.with_suffix(".json").is_file()):
+            if not p.is_file():
+                raise ReferenceError(f"{p}: no such file")
             if args.axis is None or args.amplitude is None:
                 raise ConfigError(f"{p}: a CSV without a metadata file needs --axis and --amplitude (the reference "
                                   "step in DSP units); see docs/validation.md")
-            if not p.is_file():
-                raise ReferenceError(f"{p}: no such file")
             cols = _pairs(args.column, "--column", RADIAL)
             if args.units is not None and args.units not in (*DISPLACEMENT_UNITS, "dsp"):
                 raise ConfigError(f"--units {args.units}: unknown unit; expected one of um, mm, m, nm, dsp")
@@ -754,8 +754,14 @@ def _cmd_validate(args) -> int:
             status = "pass" if o.passed else "FAIL"
             print(f"{status} {ref.name}" + (f": {o.error}" if o.error else ""))
             for c in o.failures():
-                print(f"  {ref.name}: {c.axis} {c.metric}: simulated {_fmt(c.simulated, c.metric)}, reference "
-                      f"{_fmt(c.reference, c.metric)}, allowed difference {_fmt(c.tolerance, c.metric)}")
+                if c.metric == "nrmse":
+                    why = f"{_fmt(c.simulated, c.metric)} > {_fmt(c.tolerance, c.metric)}"
+                else:
+                    d = c.difference
+                    why = (f"simulated {_fmt(c.simulated, c.metric)}, reference {_fmt(c.reference, c.metric)}, "
+                           + (f"|difference| {_fmt(abs(d), c.metric)} > " if d is not None else "allowed ")
+                           + _fmt(c.tolerance, c.metric))
+                print(f"  {ref.name}: {c.axis} {c.metric}: {why}")
         files = write_report(args.out, outcomes)
     except ConfigError as e:
         return fail(e)
