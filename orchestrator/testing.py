@@ -30,6 +30,12 @@ class {ident}(Fmi2Slave):
     def do_step(self, current_time, step_size):
         self.y = self.gain * self.u
         return True
+
+
+# pythonfmu 0.7's loader releases a reference to this namespace at every instantiation
+# (see fmus/build.py): take it here, in the code it re-executes
+import ctypes as _ctypes
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 '''
 
 _FEEDTHROUGH = '''
@@ -49,9 +55,17 @@ class {ident}(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         return True
+
+
+# pythonfmu 0.7's loader releases a reference to this namespace at every instantiation
+# (see fmus/build.py): take it here, in the code it re-executes
+import ctypes as _ctypes
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 '''
 
 _COUNTER = '''
+import ctypes
+
 from pythonfmu import Fmi2Slave, Fmi2Causality, Real
 from pythonfmu.enums import Fmi2Status
 
@@ -75,11 +89,21 @@ class {ident}(Fmi2Slave):
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_at:
             self.log("refusing to step past fail_at", Fmi2Status.error)
+            # pythonfmu 0.7 releases these references when an exception reaches it, and again
+            # at fmi2FreeInstance: take them once more (as fmus/_fmi.py does)
+            for obj in (type(self), self, self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
             raise RuntimeError("test failure")
         self.steps += 1
         self.last_h = step_size
         self.last_t = current_time
         return True
+
+
+# pythonfmu 0.7's loader releases a reference to this namespace at every instantiation
+# (see fmus/build.py): take it here, in the code it re-executes
+import ctypes as _ctypes
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 '''
 
 TEMPLATES = {"delay": _DELAY, "feedthrough": _FEEDTHROUGH, "counter": _COUNTER}
