@@ -83,6 +83,17 @@ def check(cond: bool, name: str, expected: str, value) -> None:
         raise ParameterError(f"parameter '{name}' must be {expected}, got {value!r}")
 
 
+def merge_parameters(defaults: dict, params: dict | None, what: str) -> dict:
+    """``defaults`` updated by ``params``; an unknown name is a :class:`ParameterError`."""
+    p = dict(defaults)
+    if params:
+        unknown = set(params) - set(p)
+        if unknown:
+            raise ParameterError(f"unknown {what} parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
+        p.update(params)
+    return p
+
+
 def check_finite(params: dict, names) -> None:
     for n in names:
         v = params[n]

@@ -41,6 +41,7 @@ import zipfile
 from pathlib import Path
 
 from .errors import ConfigError
+from .ssp import value_text
 from .system import Connection, System
 
 CONTAINER_TYPES = {"Real": "Float64", "Integer": "Int32"}  # fmpy's FMI 2 type names -> the container's
@@ -81,16 +82,6 @@ def transfer_order(system: System) -> list[Connection]:
         raise ConfigError("the connections form an algebraic loop through direct feedthrough "
                           f"({'; '.join(loop)}); a container cannot transfer them as Jacobi does")
     return [conns[i] for i in order]
-
-
-def _text(vtype: str, value) -> str:
-    if vtype == "Real":
-        return repr(float(value))
-    if vtype in ("Integer", "Enumeration"):
-        return str(int(value))
-    if vtype == "Boolean":
-        return "true" if value else "false"
-    return str(value)
 
 
 def initial_values(system: System, step_size: float, manipulators=()) -> dict:
@@ -156,7 +147,7 @@ def make_container_fmu(system: System, out: str | os.PathLike, step_size: float,
         inner = mds[inst][var]
         v = ModelVariable(name=name, type=inner.type, causality=causality, variability=variability,
                           initial=initial, description=description or inner.description, unit=inner.unit,
-                          start=None if start_value is None else _text(inner.type, start_value))
+                          start=None if start_value is None else value_text(inner.type, start_value))
         variables.append(v)
         mapping[v] = [(comps[inst], inner)]
         if causality == "output":

@@ -85,7 +85,8 @@ def _schema_dir() -> Path:
 
 
 # ---- export ----------------------------------------------------------------------------------
-def _value_text(vtype: str, value) -> str:
+def value_text(vtype: str, value) -> str:
+    """A start or parameter value as FMI/SSP XML text for a variable of type ``vtype``."""
     if vtype == "Real":
         return repr(float(value))
     if vtype in ("Integer", "Enumeration"):
@@ -182,7 +183,7 @@ def build_ssd(system: System, step_size: float, stop_time: float | None = None, 
             plist = ET.SubElement(pset, _q("ssv", "Parameters"))
             for vname, info, value in params:
                 p = ET.SubElement(plist, _q("ssv", "Parameter"), {"name": vname})
-                v = ET.SubElement(p, _q("ssv", info.type), {"value": _value_text(info.type, value)})
+                v = ET.SubElement(p, _q("ssv", info.type), {"value": value_text(info.type, value)})
                 if info.type == "Real" and info.unit:
                     v.set("unit", info.unit)
         ann = ET.SubElement(comp, _q("ssd", "Annotations"))

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 
 from .. import rig
-from .._fmi import check, check_finite
+from .._fmi import check, check_finite, merge_parameters
 
 AXES = rig.AXES
 COILS = tuple(f"i_{a}_{s}" for a in AXES for s in ("p", "n"))
@@ -48,12 +48,7 @@ class AmplifierModel:
     OUTPUTS = OUTPUTS
 
     def __init__(self, params: dict | None = None):
-        p = rig.defaults(rig.amplifier_parameters())
-        if params:
-            unknown = set(params) - set(p)
-            if unknown:
-                raise ValueError(f"unknown amplifier parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
-            p.update(params)
+        p = merge_parameters(rig.defaults(rig.amplifier_parameters()), params, "amplifier")
         check_finite(p, [k for k in p if k != "noise_seed"])
         check(p["i_max"] > 0, "i_max", "> 0 A", p["i_max"])
         check(0 <= p["i0"] <= p["i_max"], "i0", f"in [0, i_max = {p['i_max']}] A", p["i0"])

@@ -50,7 +50,7 @@ import math
 import os
 
 from .. import rig
-from .._fmi import ParameterError, check, check_finite
+from .._fmi import ParameterError, check, check_finite, merge_parameters
 
 AXES = rig.AXES
 INPUTS = tuple(f"s_{a}" for a in AXES) + tuple(f"r_{a}" for a in AXES) + tuple(f"e_{a}" for a in AXES)
@@ -257,12 +257,7 @@ class ControllerModel:
     OUTPUTS = OUTPUTS
 
     def __init__(self, params: dict | None = None):
-        p = rig.defaults(rig.controller_parameters())
-        if params:
-            unknown = set(params) - set(p)
-            if unknown:
-                raise ValueError(f"unknown controller parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
-            p.update(params)
+        p = merge_parameters(rig.defaults(rig.controller_parameters()), params, "controller")
         check_finite(p, [k for k, v in p.items() if isinstance(v, float)])
         check(isinstance(p["Ts"], (int, float)) and p["Ts"] > 0, "Ts", "> 0 s", p["Ts"])
         check(int(p["delay_samples"]) == p["delay_samples"] and 0 <= p["delay_samples"] <= 1000,

@@ -71,7 +71,7 @@ from __future__ import annotations
 import math
 
 from .. import rig
-from .._fmi import ParameterError, check, check_finite
+from .._fmi import ParameterError, check, check_finite, merge_parameters
 
 AXES = rig.AXES  # xA, yA, xB, yB, z
 COILS = tuple(f"i_{a}_{s}" for a in AXES for s in ("p", "n"))
@@ -96,12 +96,7 @@ class RotorModel:
     OUTPUTS = OUTPUTS
 
     def __init__(self, params: dict | None = None, parameter_set: str = rig.DEFAULT_SET):
-        p = rig.defaults(rig.rotor_parameters(parameter_set))
-        if params:
-            unknown = set(params) - set(p)
-            if unknown:
-                raise ParameterError(f"unknown rotor parameter(s) {sorted(unknown)}; expected some of {sorted(p)}")
-            p.update(params)
+        p = merge_parameters(rig.defaults(rig.rotor_parameters(parameter_set)), params, "rotor")
         check_finite(p, [k for k, v in p.items() if isinstance(v, float)])
         check(p["mass"] > 0, "mass", "> 0 kg", p["mass"])
         check(p["Jx"] > 0, "Jx", "> 0 kg.m2", p["Jx"])
