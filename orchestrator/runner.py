@@ -139,6 +139,8 @@ def prepare(opts: Options) -> Prepared:
     ctrl = system.slaves["controller"]
     if "Ts" in ctrl.variables and ctrl.variables["Ts"].causality == "parameter":
         Ts = float(system.value("controller.Ts"))
+        if not (math.isfinite(Ts) and Ts > 0):
+            raise ConfigError(f"controller.Ts must be a positive sample time in s, got {Ts!r}")
         hc = step * ctrl.rate
         ratio = Ts / hc
         if round(ratio) < 1 or abs(ratio - round(ratio)) > STEP_RTOL * ratio:

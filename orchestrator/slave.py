@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import weakref
 import shutil
 import zipfile
 from dataclasses import dataclass
@@ -27,6 +28,9 @@ from .errors import FmuLoadError, SimulationError
 FMI_OK, FMI_WARNING, FMI_DISCARD, FMI_ERROR, FMI_FATAL, FMI_PENDING = range(6)
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 _LOG_KEEP = 200  # messages kept per instance (the newest)
+# instance name -> Slave: fmpy's logger proxy (which formats printf-style messages) calls the
+# logger registered last for every FMU in the process, so messages are routed by instance name
+_BY_NAME: "weakref.WeakValueDictionary[str, Slave]" = weakref.WeakValueDictionary()
 
 
 @dataclass(frozen=True)
@@ -114,13 +118,15 @@ class Slave:
     def _logger(self, env, instance, status, category, message):
         try:
             text = message.decode("utf-8", "replace") if message else ""
+            name = instance.decode("utf-8", "replace") if instance else ""
         except Exception:  # pragma: no cover - a logger must never raise into C
-            text = repr(message)
+            text, name = repr(message), ""
+        target = _BY_NAME.get(name, self)
         if status >= FMI_WARNING:
             text = f"[{_STATUS.get(status, status)}] {text}"
-        self.log.append(text.strip())
-        if len(self.log) > _LOG_KEEP:
-            del self.log[: len(self.log) - _LOG_KEEP]
+        target.log.append(text.strip())
+        if len(target.log) > _LOG_KEEP:
+            del target.log[: len(target.log) - _LOG_KEEP]
 
     def errors(self) -> list[str]:
         """Logged messages of status warning or worse (newest last)."""
@@ -128,6 +134,8 @@ class Slave:
 
     def fail(self, call: str, time: float | None, during: str = "run") -> SimulationError:
         msgs = self.errors() or self.log[-3:]
+        # pythonfmu adds a generic "Fatal py exception" after the FMU's own message: keep the latter
+        msgs = [m for m in msgs if "Fatal py exception encountered" not in m] or msgs
         return SimulationError(self.name, call, time, msgs, during)
 
     # ---- life cycle --------------------------------------------------------------------
@@ -148,6 +156,7 @@ class Slave:
         except Exception:  # pragma: no cover - the proxy is optional
             pass
         self._callbacks = cb  # keep alive as long as the instance
+        _BY_NAME[self.name] = self
         try:
             self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                                  modelIdentifier=self.model_identifier, instanceName=self.name)

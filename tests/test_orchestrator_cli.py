@@ -231,10 +231,20 @@ def test_not_an_fmu_is_refused(fmu_dir, tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-def test_parameter_refused_by_an_fmu_exit_2_no_results(fmu_dir, tmp_path, capsys):
-    assert run(["--set", "amplifier.i0=9"], fmu_dir, tmp_path / "out") == 2
+@pytest.mark.parametrize("setting, message", [
+    ("amplifier.i0=9", "amplifier: fmi2ExitInitializationMode failed at t = 0 s: [error] amplifier: "
+                       "parameter 'i0' must be in [0, i_max"),
+    # the rotor is not the last instance loaded: its message must still reach its own error
+    ("rotor.mass=-1", "rotor: fmi2ExitInitializationMode failed at t = 0 s: [error] rotor: "
+                      "parameter 'mass' must be > 0 kg, got -1.0"),
+    ("controller.delay_samples=-1", "[error] controller: parameter 'delay_samples' must be an integer"),
+    ("controller.Ts=0", "controller.Ts must be a positive sample time in s, got 0.0"),
+])
+def test_parameter_refused_by_an_fmu_exit_2_no_results(setting, message, fmu_dir, tmp_path, capsys):
+    assert run(["--set", setting], fmu_dir, tmp_path / "out") == 2
     err = capsys.readouterr().err
-    assert "parameter 'i0' must be in [0, i_max" in err and len(err.strip().splitlines()) == 1
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert "Fatal py exception" not in err
     assert not (tmp_path / "out").exists()
 
 
