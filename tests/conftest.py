@@ -24,3 +24,11 @@ class _LazyFMUs(dict):
 def fmu_paths(tmp_path_factory):
     """The FMUs, each built once per test session from the sources."""
     return _LazyFMUs(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(fmu_paths):
+    """The folder holding all three FMUs built from the sources (once per session)."""
+    for name in ("rotor", "amplifier", "controller"):
+        fmu_paths[name]
+    return fmu_paths.folder

@@ -24,13 +24,6 @@ RADIAL = ("xA", "yA", "xB", "yB")
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for n in ("rotor", "amplifier", "controller"):
-        fmu_paths[n]
-    return fmu_paths.folder
-
-
-@pytest.fixture(scope="module")
 def container(fmu_dir, tmp_path_factory):
     d = tmp_path_factory.mktemp("container")
     p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export", str(d / "ssp"), "--algorithm", "jacobi",

@@ -29,13 +29,6 @@ def c_fmu(tmp_path_factory):
     return build_c_controller(tmp_path_factory.mktemp("c_controller"))
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for n in ("rotor", "amplifier", "controller"):
-        fmu_paths[n]
-    return fmu_paths.folder
-
-
 def test_the_c_fmu_is_a_valid_fmu_without_python(c_fmu, fmu_paths):
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu

@@ -25,13 +25,6 @@ RADIAL = ("xA", "yA", "xB", "yB")
 H = 1e-4
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for n in ("rotor", "amplifier", "controller"):
-        fmu_paths[n]
-    return fmu_paths.folder
-
-
 def python(code: str, timeout=120) -> str:
     p = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stderr[-3000:]

@@ -22,13 +22,6 @@ from orchestrator.system import default_connections
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for n in ("rotor", "amplifier", "controller"):
-        fmu_paths[n]
-    return fmu_paths.folder
-
-
-@pytest.fixture(scope="module")
 def exported(fmu_dir, tmp_path_factory):
     """`amb export` of the default scenario: a folder and a .ssp archive."""
     d = tmp_path_factory.mktemp("export")

@@ -28,13 +28,6 @@ INPUTS = DATA / "fmpy_inputs"
 H = 1e-4
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for n in ("rotor", "amplifier", "controller"):
-        fmu_paths[n]
-    return fmu_paths.folder
-
-
 def fmpy_simulate(fmu, out, *args, timeout=120):
     """``python -m fmpy simulate FMU ARGS --output-file out``; return the result (structured array)."""
     from fmpy.util import read_csv

@@ -17,15 +17,8 @@ from orchestrator.cli import main
 UM_PER_UNIT = 0.122
 
 
-@pytest.fixture(scope="module")
-def fmu_dir(fmu_paths):
-    for name in ("rotor", "amplifier", "controller"):
-        fmu_paths[name]
-    return str(fmu_paths.folder)
-
-
 def validate_cli(args, fmu_dir, out):
-    return main(["validate", *map(str, args), "--fmu-dir", fmu_dir, "--out", str(out)])
+    return main(["validate", *map(str, args), "--fmu-dir", str(fmu_dir), "--out", str(out)])
 
 
 @pytest.fixture(scope="module")
