@@ -126,7 +126,12 @@ def step_figures(cl, Ts, amplitude=200.0, n=1500):
         i10 = np.argmax(s >= 0.1 * final)
         i90 = np.argmax(s >= 0.9 * final)
         outside = np.nonzero(np.abs(s - final) > 0.02 * abs(final))[0]
-        settle = t[outside[-1] + 1] if len(outside) else 0.0
+        if not len(outside):
+            settle = 0.0
+        elif outside[-1] + 1 < n:
+            settle = t[outside[-1] + 1]
+        else:  # not settled within the window
+            settle = math.inf
         others = np.delete(y[:, :5], j, axis=1)
         res[axis] = {"final": float(s[-1]), "rise_s": float(t[i90] - t[i10]), "settling_2pct_s": float(settle),
                      "overshoot_pct": float(100 * (s.max() - final) / final),
