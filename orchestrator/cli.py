@@ -74,6 +74,7 @@ def _cmd_run(args) -> int:
                               duration=args.duration, step_time=args.step_time, step=args.step,
                               algorithm=args.algorithm, controller=args.controller,
                               fmu=_pairs(args.fmu, "--fmu"), set=list(args.set or []),
+                              signal=_pairs(args.signal, "--signal"),
                               parameter_set=args.parameter_set, system=args.system,
                               record_every=args.record_every, out=args.out, quiet=args.quiet,
                               fmu_dir=args.fmu_dir)
@@ -149,6 +150,10 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="set a parameter or input start value, e.g. rotor.unbalance=1e-5, or unbalance=1e-5 "
                         "when only one instance has it (repeatable)")
+    r.add_argument("--signal", action="append", metavar="INPUT=CSV",
+                   help="drive an input with samples from a CSV file: a header line, then rows 'time [s], value' "
+                        "in the input's unit, each value held until the next time; added to the scenario's own "
+                        "signal on that input, e.g. controller.e_xA=excitation.csv (repeatable)")
     r.add_argument("--parameter-set", default="A", choices=["A", "B"],
                    help="rig parameter set of the built-in FMUs (default: %(default)s)")
     r.add_argument("--system", metavar="FILE", help="system file (JSON, docs/orchestrator.md) instead of the "

@@ -39,6 +39,7 @@ class Options:
     controller: str | None = None  # controller file for the built-in controller FMU
     fmu: dict = field(default_factory=dict)  # instance -> FMU path
     set: list = field(default_factory=list)  # ["name=value", ...]
+    signal: dict = field(default_factory=dict)  # "instance.input" -> CSV file (time, value), added to the scenario
     parameter_set: str = "A"
     system: str | None = None  # system file (JSON)
     record_every: int = 1
@@ -147,12 +148,33 @@ def prepare(opts: Options) -> Prepared:
             raise ConfigError(f"--step {step:g} s does not fit the controller's sample time Ts = {Ts:g} s "
                               f"(expected Ts/n for an integer n, e.g. {Ts:g} or {Ts / 2:g})")
     ex = Execution(system, step, 0.0, algo)
-    for m in scen.manipulators:
+    for m in _with_signals(scen.manipulators, opts.signal, system):
         ex.add_manipulator(m)
     from .algorithm import steps_for
 
     steps_for(scen.duration, step)
     return Prepared(opts, scen, system, ex, changed, float(mpu))
+
+
+def _with_signals(manipulators, files: dict, system) -> list:
+    """The scenario's manipulators with each ``--signal`` file added to (or driving) its input."""
+    from .signals import Manipulator, read_table
+
+    out = list(manipulators)
+    for target, path in files.items():
+        if "." not in target:
+            raise ConfigError(f"--signal {target}={path}: expected INSTANCE.INPUT=FILE, e.g. controller.e_xA=exc.csv")
+        inst, var = target.split(".", 1)
+        if inst not in system.slaves:
+            raise ConfigError(f"--signal {target}: no instance {inst!r}; expected one of {', '.join(system.slaves)}")
+        table = read_table(path)
+        for i, m in enumerate(out):
+            if m.target == target:
+                out[i] = Manipulator(target, m.signal + table, m.unit)
+                break
+        else:
+            out.append(Manipulator(target, table))
+    return out
 
 
 def execute(prep: Prepared) -> tuple:
@@ -166,6 +188,7 @@ def execute(prep: Prepared) -> tuple:
     summary = {
         "scenario": prep.scenario.name,
         "parameters": _non_defaults(opts, prep),
+        "signals": {k: os.path.abspath(v) for k, v in opts.signal.items()},
         "metrics": metrics,
         "scenario_options": prep.scenario.options,
         "algorithm": prep.execution.algorithm.name,

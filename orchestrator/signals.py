@@ -119,6 +119,57 @@ class Samples(Signal):
 
 
 @dataclass
+class Table(Signal):
+    """Values at given times, held: ``values[j]`` from ``times[j]`` until ``times[j + 1]``.
+
+    Before the first time the first value holds, after the last the last one (zero-order
+    hold, the way a D/A or a signal generator replays samples).  ``times`` strictly increase.
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+    source: str = "table"
+
+    def __post_init__(self):
+        self.times = np.asarray(self.times, dtype=float).ravel()
+        self.values = np.asarray(self.values, dtype=float).ravel()
+        if self.times.size == 0 or self.times.size != self.values.size:
+            raise ConfigError(f"{self.source}: expected as many times as values, at least one "
+                              f"(got {self.times.size} and {self.values.size})")
+        if not (np.all(np.isfinite(self.times)) and np.all(np.isfinite(self.values))):
+            raise ConfigError(f"{self.source}: times and values must be finite numbers")
+        if np.any(np.diff(self.times) <= 0):
+            raise ConfigError(f"{self.source}: times must strictly increase")
+
+    def __call__(self, t):
+        j = np.searchsorted(self.times, np.asarray(t, dtype=float) + 1e-12, side="right") - 1
+        return self.values[np.clip(j, 0, self.values.size - 1)]
+
+
+def read_table(path: str) -> Table:
+    """A :class:`Table` from a CSV file: a header line, then rows ``time [s], value``."""
+    import csv
+
+    try:
+        with open(path, newline="") as f:
+            rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    except OSError as e:
+        raise ConfigError(f"signal file {path}: {e.strerror or e}") from None
+    if len(rows) < 2:
+        raise ConfigError(f"signal file {path}: expected a header line and at least one row 'time, value'")
+    times, values = [], []
+    for n, r in enumerate(rows[1:], start=2):
+        if len(r) < 2:
+            raise ConfigError(f"signal file {path}, line {n}: expected two columns 'time, value', got {r!r}")
+        try:
+            times.append(float(r[0]))
+            values.append(float(r[1]))
+        except ValueError:
+            raise ConfigError(f"signal file {path}, line {n}: expected numbers, got {r[:2]!r}") from None
+    return Table(times, values, source=f"signal file {path}")
+
+
+@dataclass
 class Sum(Signal):
     a: Signal
     b: Signal

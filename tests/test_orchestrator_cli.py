@@ -269,3 +269,63 @@ def test_system_file_with_builtin_fmus(fmu_dir, tmp_path):
     s = summary(tmp_path / "out")
     assert s["algorithm"] == "jacobi" and s["metrics"]["touchdowns_after_liftoff"] == 0
     assert s["metrics"]["centre_error_um"] < 1.0
+
+
+# --signal: any sampled signal on any input (excitation, reference) -------------------------
+def test_a_signal_file_drives_an_input_and_adds_to_the_scenario(fmu_dir, tmp_path, capsys):
+    import csv as _csv
+    import json as _json
+
+    import numpy as np
+
+    exc = tmp_path / "exc.csv"
+    t = np.arange(0.0, 0.3, 2.5e-4)  # 4 kHz samples, not the 10 kHz grid
+    e = np.round(30 * np.sin(2 * np.pi * 120 * t))
+    exc.write_text("time_s,e_xA\n" + "".join(f"{float(a)!r},{float(b)!r}\n" for a, b in zip(t, e)))
+    ref = tmp_path / "ref.csv"
+    ref.write_text("t,r\n0,0\n0.2,10\n")
+    out = tmp_path / "out"
+    rc = run(["step", "--signal", f"controller.e_xA={exc}", "--signal", f"controller.r_xA={ref}",
+              "--duration", "0.25"], fmu_dir, out)
+    assert rc == 0, capsys.readouterr().err
+    with open(out / "results.csv") as f:
+        rows = list(_csv.DictReader(f))
+    time = np.array([float(r["time"]) for r in rows])
+    e_rec = np.array([float(r["controller.e_xA"]) for r in rows])
+    r_rec = np.array([float(r["controller.r_xA"]) for r in rows])
+    held = e[np.clip(np.searchsorted(t, time + 1e-12, side="right") - 1, 0, e.size - 1)]
+    np.testing.assert_array_equal(e_rec, held)  # each sample held until the next
+    # the file's reference adds to the scenario's 200-unit step at 0.15 s
+    assert r_rec[time < 0.15].max() == 0.0
+    assert np.all(r_rec[(time >= 0.15) & (time < 0.2 - 1e-9)] == 200.0)
+    assert np.all(r_rec[time >= 0.2] == 210.0)
+    summary = _json.loads((out / "summary.json").read_text())
+    assert summary["signals"]["controller.e_xA"] == str(exc)
+    assert summary["metrics"]["touchdowns_after_liftoff"] == 0
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "No such file"),
+    ("time,value\n", "expected a header line and at least one row"),
+    ("time,value\n0,1\n0,2\n", "times must strictly increase"),
+    ("time,value\n0,abc\n", "line 2: expected numbers"),
+    ("time,value\n0,nan\n", "must be finite"),
+])
+def test_bad_signal_files_are_refused(content, message, fmu_dir, tmp_path, capsys):
+    f = tmp_path / "sig.csv"
+    if content is not None:
+        f.write_text(content)
+    out = tmp_path / "out"
+    assert run(["--signal", f"controller.e_xA={f}"], fmu_dir, out) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("amb run: error: ") and message in err, err
+    assert not out.exists()
+
+
+def test_a_signal_on_an_unknown_instance_or_input_is_refused(fmu_dir, tmp_path, capsys):
+    f = tmp_path / "sig.csv"
+    f.write_text("t,v\n0,1\n")
+    assert run(["--signal", f"motor.e_xA={f}"], fmu_dir, tmp_path / "o1") == 2
+    assert "no instance 'motor'" in capsys.readouterr().err
+    assert run(["--signal", f"controller.e_xQ={f}"], fmu_dir, tmp_path / "o2") == 2
+    assert "e_xQ" in capsys.readouterr().err
