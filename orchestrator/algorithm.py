@@ -244,43 +244,30 @@ class Execution:
         take = np.take
         data, no, dec = recorder.data, P.size, recorder.decimation
         row = recorder.rows
-        single = all(p.rate == 1 for p in plans)
-        steps = [(p.slave.set_inputs, p.slave.do_step, p.slave.get_outputs, p.gather, p.uc, p.ud,
-                  p.drive if p.varying else None, p.gather.size > 0, p.rate, p.a, p.b, p.y) for p in plans]
-        if single:
+        if all(p.rate == 1 for p in plans):
             self._loop_single(plans, P, Y, recorder, drive_all, n, progress)
             return
+        steps = [(p.slave.set_inputs, p.slave.do_step, p.slave.get_outputs, p.gather, p.uc, p.ud,
+                  p.drive if p.varying else None, p.gather.size > 0, p.rate, p.a, p.b, p.y) for p in plans]
         next_tick = _TICK
-        for k in range(n):
+        for k in range(n):  # multi-rate (all at the base rate: _loop_single)
             t = t0 + k * h
-            if single:
-                for set_in, step, get_out, gather, uc, ud, drive, has_conn, _r, _a, _b, _y in steps:
+            k1 = k + 1
+            for set_in, step, get_out, gather, uc, ud, drive, has_conn, rate, a, b, y in steps:
+                if k % rate == 0:
                     if has_conn:
                         take(P, gather, out=uc, mode="clip")
                     if drive is not None:
                         ud[:] = drive[k]
                     set_in(t)
-                    step(t, h)
+                    step(t, rate * h)
                     get_out(t)
-                if not immediate:
-                    P[:] = Y
-            else:
-                k1 = k + 1
-                for set_in, step, get_out, gather, uc, ud, drive, has_conn, rate, a, b, y in steps:
-                    if k % rate == 0:
-                        if has_conn:
-                            take(P, gather, out=uc, mode="clip")
-                        if drive is not None:
-                            ud[:] = drive[k]
-                        set_in(t)
-                        step(t, rate * h)
-                        get_out(t)
-                    if immediate and rate > 1 and k1 % rate == 0:
+                if immediate and rate > 1 and k1 % rate == 0:
+                    P[a:b] = y
+            if not immediate:
+                for *_, rate, a, b, y in steps:
+                    if k1 % rate == 0:
                         P[a:b] = y
-                if not immediate:
-                    for *_, rate, a, b, y in steps:
-                        if k1 % rate == 0:
-                            P[a:b] = y
             if (k + 1) % dec == 0 or k + 1 == n:
                 r = data[row]
                 r[0] = t0 + (k + 1) * h
